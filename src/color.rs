@@ -1,0 +1,173 @@
+//! Colour: sRGB transfer functions and a linear-light RGBA image.
+//!
+//! PNG files are sRGB-encoded with straight alpha; shading happens in linear light (SPEC §1).
+//! `LinearImage` is the exchange type between the shading model, the ray caster's truth and
+//! the error metrics: row-major, top row first, straight (not premultiplied) alpha.
+
+use crate::error::{Error, Result};
+use std::path::Path;
+use std::sync::OnceLock;
+
+/// sRGB-encoded value (0..1) to linear light (0..1), the exact IEC 61966-2-1 curve.
+pub fn srgb_to_linear(e: f32) -> f32 {
+    if e <= 0.04045 {
+        e / 12.92
+    } else {
+        ((e + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Linear light (0..1, clamped) to sRGB-encoded (0..1), the exact curve.
+pub fn linear_to_srgb(l: f32) -> f32 {
+    let l = if l.is_nan() { 0.0 } else { l.clamp(0.0, 1.0) };
+    if l <= 0.003_130_8 {
+        l * 12.92
+    } else {
+        1.055 * l.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Decoding table: sRGB byte to linear light.
+pub fn srgb8_to_linear_table() -> &'static [f32; 256] {
+    static T: OnceLock<[f32; 256]> = OnceLock::new();
+    T.get_or_init(|| std::array::from_fn(|i| srgb_to_linear(i as f32 / 255.0)))
+}
+
+/// Number of entries of the encoding table: linear values are quantised to 1/ENCODE_STEPS.
+pub const ENCODE_STEPS: usize = 4096;
+
+/// Encoding table: linear light quantised to 1/4096 steps, to sRGB-encoded 0..1.
+///
+/// With linear interpolation between entries the encoded value stays within a small
+/// fraction of an 8-bit step of the exact curve (tested).
+pub fn linear_to_srgb_table() -> &'static [f32; ENCODE_STEPS + 1] {
+    static T: OnceLock<[f32; ENCODE_STEPS + 1]> = OnceLock::new();
+    T.get_or_init(|| std::array::from_fn(|i| linear_to_srgb(i as f32 / ENCODE_STEPS as f32)))
+}
+
+/// Fast linear-to-sRGB through the table, interpolated linearly between entries;
+/// NaN and out-of-range values are clamped.
+#[inline]
+pub fn encode_fast(table: &[f32; ENCODE_STEPS + 1], l: f32) -> f32 {
+    let x = (l * ENCODE_STEPS as f32).clamp(0.0, ENCODE_STEPS as f32 - 1e-3);
+    // `as usize` saturates and maps NaN to 0, so both indices are always in range.
+    let i = x as usize;
+    let f = if x.is_nan() { 0.0 } else { x - i as f32 };
+    table[i] + (table[i + 1] - table[i]) * f
+}
+
+/// 0..1 to a byte, rounding to nearest; NaN gives 0.
+#[inline]
+pub fn to_u8(v: f32) -> u8 {
+    (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+}
+
+/// A linear-light RGBA image, row-major, top row first, straight alpha.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearImage {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<[f32; 4]>,
+}
+
+impl LinearImage {
+    /// A transparent black image.
+    pub fn new(width: usize, height: usize) -> Self {
+        LinearImage {
+            width,
+            height,
+            data: vec![[0.0; 4]; width * height],
+        }
+    }
+
+    /// The pixel at column `x`, row `y` (top row 0).
+    pub fn get(&self, x: usize, y: usize) -> [f32; 4] {
+        self.data[y * self.width + x]
+    }
+
+    /// Sets the pixel at column `x`, row `y` (top row 0).
+    pub fn set(&mut self, x: usize, y: usize, v: [f32; 4]) {
+        self.data[y * self.width + x] = v;
+    }
+
+    /// Decodes an sRGB RGBA8 image.
+    pub fn from_rgba8(img: &image::RgbaImage) -> Self {
+        let t = srgb8_to_linear_table();
+        let data = img
+            .pixels()
+            .map(|p| {
+                [
+                    t[p[0] as usize],
+                    t[p[1] as usize],
+                    t[p[2] as usize],
+                    p[3] as f32 / 255.0,
+                ]
+            })
+            .collect();
+        LinearImage {
+            width: img.width() as usize,
+            height: img.height() as usize,
+            data,
+        }
+    }
+
+    /// Encodes to sRGB RGBA8 with straight alpha (the exact curve, rounded).
+    pub fn to_rgba8(&self) -> image::RgbaImage {
+        let mut out = image::RgbaImage::new(self.width as u32, self.height as u32);
+        for (o, p) in out.pixels_mut().zip(&self.data) {
+            *o = image::Rgba([
+                to_u8(linear_to_srgb(p[0])),
+                to_u8(linear_to_srgb(p[1])),
+                to_u8(linear_to_srgb(p[2])),
+                to_u8(p[3]),
+            ]);
+        }
+        out
+    }
+
+    /// Writes an sRGB PNG with straight alpha.
+    pub fn save_png(&self, path: &Path) -> Result<()> {
+        save_rgba8(&self.to_rgba8(), path)
+    }
+}
+
+/// Writes an RGBA8 PNG, mapping failures to the crate's error with the path.
+pub fn save_rgba8(img: &image::RgbaImage, path: &Path) -> Result<()> {
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| match e {
+            image::ImageError::IoError(io) => Error::io(path, io),
+            other => Error::Other(format!("{}: {other}", path.display())),
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_round_trip_every_byte() {
+        let t = srgb8_to_linear_table();
+        for (i, &l) in t.iter().enumerate() {
+            assert_eq!(to_u8(linear_to_srgb(l)) as usize, i);
+        }
+    }
+
+    #[test]
+    fn srgb_known_values() {
+        // 0.5 linear is 0.7354 encoded (hand value from the IEC curve).
+        assert!((linear_to_srgb(0.5) - 0.735_357).abs() < 1e-5);
+        assert!((srgb_to_linear(0.5) - 0.214_041).abs() < 1e-5);
+    }
+
+    #[test]
+    fn fast_encoding_within_a_tenth_of_a_step() {
+        let t = linear_to_srgb_table();
+        for i in 0..=10_000 {
+            let l = i as f32 / 10_000.0;
+            let d = (encode_fast(t, l) - linear_to_srgb(l)).abs() * 255.0;
+            assert!(d < 0.1, "l={l} d={d}");
+        }
+        assert_eq!(encode_fast(t, f32::NAN), 0.0);
+        assert_eq!(encode_fast(t, 7.0), 1.0);
+    }
+}
