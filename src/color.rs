@@ -49,9 +49,9 @@ pub fn linear_to_srgb_table() -> &'static [f32; ENCODE_STEPS + 1] {
 /// NaN and out-of-range values are clamped.
 #[inline]
 pub fn encode_fast(table: &[f32; ENCODE_STEPS + 1], l: f32) -> f32 {
-    let x = (l * ENCODE_STEPS as f32).clamp(0.0, ENCODE_STEPS as f32 - 1e-3);
+    let x = (l * ENCODE_STEPS as f32).clamp(0.0, ENCODE_STEPS as f32);
     // `as usize` saturates and maps NaN to 0, so both indices are always in range.
-    let i = x as usize;
+    let i = (x as usize).min(ENCODE_STEPS - 1);
     let f = if x.is_nan() { 0.0 } else { x - i as f32 };
     table[i] + (table[i + 1] - table[i]) * f
 }
@@ -73,11 +73,7 @@ pub struct LinearImage {
 impl LinearImage {
     /// A transparent black image.
     pub fn new(width: usize, height: usize) -> Self {
-        LinearImage {
-            width,
-            height,
-            data: vec![[0.0; 4]; width * height],
-        }
+        LinearImage { width, height, data: vec![[0.0; 4]; width * height] }
     }
 
     /// The pixel at column `x`, row `y` (top row 0).
@@ -93,22 +89,9 @@ impl LinearImage {
     /// Decodes an sRGB RGBA8 image.
     pub fn from_rgba8(img: &image::RgbaImage) -> Self {
         let t = srgb8_to_linear_table();
-        let data = img
-            .pixels()
-            .map(|p| {
-                [
-                    t[p[0] as usize],
-                    t[p[1] as usize],
-                    t[p[2] as usize],
-                    p[3] as f32 / 255.0,
-                ]
-            })
-            .collect();
-        LinearImage {
-            width: img.width() as usize,
-            height: img.height() as usize,
-            data,
-        }
+        let data =
+            img.pixels().map(|p| [t[p[0] as usize], t[p[1] as usize], t[p[2] as usize], p[3] as f32 / 255.0]).collect();
+        LinearImage { width: img.width() as usize, height: img.height() as usize, data }
     }
 
     /// Encodes to sRGB RGBA8 with straight alpha (the exact curve, rounded).
@@ -133,11 +116,10 @@ impl LinearImage {
 
 /// Writes an RGBA8 PNG, mapping failures to the crate's error with the path.
 pub fn save_rgba8(img: &image::RgbaImage, path: &Path) -> Result<()> {
-    img.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| match e {
-            image::ImageError::IoError(io) => Error::io(path, io),
-            other => Error::Other(format!("{}: {other}", path.display())),
-        })
+    img.save_with_format(path, image::ImageFormat::Png).map_err(|e| match e {
+        image::ImageError::IoError(io) => Error::io(path, io),
+        other => Error::Other(format!("{}: {other}", path.display())),
+    })
 }
 
 #[cfg(test)]
@@ -168,6 +150,6 @@ mod tests {
             assert!(d < 0.1, "l={l} d={d}");
         }
         assert_eq!(encode_fast(t, f32::NAN), 0.0);
-        assert_eq!(encode_fast(t, 7.0), 1.0);
+        assert!((encode_fast(t, 7.0) - 1.0).abs() < 1e-6);
     }
 }

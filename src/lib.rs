@@ -1,4 +1,46 @@
-//! spritewalk: a fully-CPU renderer and walkthrough of image-based scenes.
-pub mod color;
-pub mod error;
+//! spritewalk: a fully-CPU renderer and walkthrough of image-based scenes — a 360° panorama,
+//! a ground plane and many alpha-masked billboards, each an object kept as reference views
+//! around its vertical axis, interpolated by view morphing and relit by the cylindrical
+//! shading support of Clua, Dreux and Feijó.
+//!
+//! The path of a frame, one module per stage:
+//!
+//! 1. [`scene`] loads and validates the scene file; [`asset`] the sprite assets (views,
+//!    spans, mip chains).
+//! 2. [`camera`] turns the walker's position and yaw into a [`camera::Projection`].
+//! 3. [`cull`] turns each sprite into a camera-facing [`cull::Billboard`] or drops it.
+//! 4. [`morph`] picks (or morphs) the view for the sprite's viewing yaw.
+//! 5. [`shade`] relights the view: the paper's model (eq. 1–7) and the comparison modes.
+//! 6. [`raster`] composites the shaded sprites front to back into column strips.
+//! 7. [`background`] fills what the sprites left uncovered: panorama and ground.
+//! 8. [`frame`] runs the stages and writes a tiny-skia pixmap.
+//!
+//! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`].
+//!
+//! ```
+//! use spritewalk::{camera::Camera, frame::Renderer, scene::Scene};
+//! let scene = Scene::empty(64, 48);
+//! let camera = Camera::from_start(&scene.camera);
+//! let frame = Renderer::new(&scene).render(&scene, &camera, 64, 48);
+//! assert_eq!(frame.width(), 64);
+//! ```
+
+pub mod asset;
+pub mod background;
 pub mod bake;
+pub mod camera;
+pub mod cli;
+pub mod color;
+pub mod cull;
+pub mod error;
+pub mod frame;
+pub mod morph;
+pub mod raster;
+pub mod scene;
+pub mod shade;
+pub mod timedemo;
+pub mod tradeoff;
+#[cfg(feature = "window")]
+pub mod window;
+
+pub use error::{Error, Result};

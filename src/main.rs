@@ -1,1 +1,5 @@
-fn main(){}
+//! The `spritewalk` binary: see `spritewalk --help` and the README.
+
+fn main() {
+    std::process::exit(spritewalk::cli::main());
+}

@@ -1,0 +1,289 @@
+//! Background stage: the 360° panorama above the horizon and the tiled ground plane below it.
+//!
+//! Input: the projection and the scene's panorama and ground textures. Output: for one screen
+//! column, the background composited *under* whatever sprites already cover it (front to back),
+//! so pixels that sprites made opaque cost nothing. Colours stay sRGB-encoded: compositing
+//! happens on encoded premultiplied values, as tiny-skia does.
+
+use crate::asset::decode_png;
+use crate::camera::Projection;
+use crate::error::{Error, Result};
+use std::path::Path;
+
+/// Accumulated alpha at or above which a pixel counts as opaque: what could still be added
+/// changes no 8-bit value by more than half a step.
+pub const OPAQUE: f32 = 1.0 - 1.0 / 512.0;
+
+/// A 360° cylindrical panorama: column u = yaw, row v linear in the height on the cylinder.
+///
+/// Stored column-major (top row first in each column): a screen column samples one
+/// panorama column pair, walking down it.
+#[derive(Debug)]
+pub struct Panorama {
+    pub width: usize,
+    pub height: usize,
+    texels: Vec<[u8; 4]>,
+    /// Row fraction (0 top .. 1 bottom) of the horizon.
+    pub horizon: f32,
+    /// Vertical angle the image height spans, radians.
+    pub vfov: f32,
+}
+
+impl Panorama {
+    /// Loads a panorama PNG.
+    pub fn load(path: &Path, horizon: f32, vfov: f32) -> Result<Panorama> {
+        let img = decode_png(path)?.to_rgba8();
+        Ok(Panorama::from_image(&img, horizon, vfov))
+    }
+
+    /// A panorama from an RGBA8 image (alpha ignored: the sky is opaque).
+    pub fn from_image(img: &image::RgbaImage, horizon: f32, vfov: f32) -> Panorama {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let mut texels = vec![[0u8; 4]; w * h];
+        for (x, y, p) in img.enumerate_pixels() {
+            texels[x as usize * h + y as usize] = [p[0], p[1], p[2], 255];
+        }
+        Panorama { width: w, height: h, texels, horizon, vfov }
+    }
+
+    /// Panorama u (0..1) of a world direction of yaw `yaw` (radians, the camera's convention).
+    ///
+    /// Yaw 0 (looking along −z) sees the middle of the image; turning right moves right
+    /// through the image, so turning by the field of view shifts it by hfov / 2π of its width.
+    pub fn u_of_yaw(yaw: f64) -> f64 {
+        (0.5 - yaw / std::f64::consts::TAU).rem_euclid(1.0)
+    }
+
+    /// Row fraction v of a direction with height `k` per unit horizontal distance.
+    pub fn v_of_slope(&self, k: f64) -> f64 {
+        self.horizon as f64 - k / (2.0 * (self.vfov as f64 / 2.0).tan())
+    }
+}
+
+/// A tiled ground texture with its mip chain, `tile` metres per repeat.
+#[derive(Debug)]
+pub struct TiledTexture {
+    levels: Vec<TexLevel>,
+    pub tile: f32,
+}
+
+#[derive(Debug)]
+struct TexLevel {
+    w: usize,
+    h: usize,
+    /// sRGB-encoded RGB, row-major.
+    texels: Vec<[f32; 3]>,
+}
+
+impl TiledTexture {
+    /// Loads a ground PNG.
+    pub fn load(path: &Path, tile: f32) -> Result<TiledTexture> {
+        let img = decode_png(path)?.to_rgba8();
+        if img.width() == 0 || img.height() == 0 {
+            return Err(Error::image(path, "is empty"));
+        }
+        Ok(TiledTexture::from_image(&img, tile))
+    }
+
+    /// A tiled texture from an RGBA8 image (alpha ignored).
+    pub fn from_image(img: &image::RgbaImage, tile: f32) -> TiledTexture {
+        let base = TexLevel {
+            w: img.width() as usize,
+            h: img.height() as usize,
+            texels: img.pixels().map(|p| [p[0] as f32 / 255.0, p[1] as f32 / 255.0, p[2] as f32 / 255.0]).collect(),
+        };
+        let mut levels = vec![base];
+        while let Some(l) = levels.last().filter(|l| l.w > 1 || l.h > 1) {
+            let next = l.half();
+            levels.push(next);
+        }
+        TiledTexture { levels, tile }
+    }
+
+    /// Bilinear sample of level `level` at texture coordinates (u, v) in tiles (wrapping).
+    #[inline]
+    fn sample(&self, level: usize, u: f32, v: f32) -> [f32; 3] {
+        let l = &self.levels[level.min(self.levels.len() - 1)];
+        let x = u * l.w as f32 - 0.5;
+        let y = v * l.h as f32 - 0.5;
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let wrap = |i: f32, n: usize| (i as i64).rem_euclid(n as i64) as usize;
+        let (xa, xb) = (wrap(x0, l.w), wrap(x0 + 1.0, l.w));
+        let (ya, yb) = (wrap(y0, l.h), wrap(y0 + 1.0, l.h));
+        let t = |xi: usize, yi: usize| l.texels[yi * l.w + xi];
+        let (a, b, c, d) = (t(xa, ya), t(xb, ya), t(xa, yb), t(xb, yb));
+        std::array::from_fn(|k| {
+            let top = a[k] + (b[k] - a[k]) * fx;
+            let bot = c[k] + (d[k] - c[k]) * fx;
+            top + (bot - top) * fy
+        })
+    }
+}
+
+impl TexLevel {
+    fn half(&self) -> TexLevel {
+        let (w, h) = (self.w.div_ceil(2), self.h.div_ceil(2));
+        let mut texels = vec![[0.0; 3]; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = [0.0f32; 3];
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let p = self.texels[((2 * y + dy) % self.h) * self.w + (2 * x + dx) % self.w];
+                    for k in 0..3 {
+                        acc[k] += p[k] * 0.25;
+                    }
+                }
+                texels[y * w + x] = acc;
+            }
+        }
+        TexLevel { w, h, texels }
+    }
+}
+
+/// Per-frame background set-up: everything that depends only on the row or the column.
+pub struct Background<'a> {
+    proj: Projection,
+    panorama: Option<&'a Panorama>,
+    ground: Option<&'a TiledTexture>,
+    ground_color: [f32; 3],
+    /// Per row: distance along the view axis to the ground (∞ above the horizon).
+    row_depth: Vec<f32>,
+    /// Per row: ground mip level.
+    row_level: Vec<u8>,
+    /// Eye position modulo the tile, in tiles (keeps precision at huge coordinates).
+    eye_uv: [f32; 2],
+}
+
+impl<'a> Background<'a> {
+    /// Sets up the background for one frame.
+    pub fn new(
+        proj: &Projection,
+        panorama: Option<&'a Panorama>,
+        ground: Option<&'a TiledTexture>,
+        ground_color: [f32; 3],
+    ) -> Self {
+        let tile = ground.map_or(1.0, |g| g.tile as f64);
+        let texel = ground.map_or(1.0, |g| tile / g.levels[0].w as f64);
+        let mut row_depth = Vec::with_capacity(proj.height as usize);
+        let mut row_level = Vec::with_capacity(proj.height as usize);
+        for row in 0..proj.height {
+            let k = proj.row_slope(row);
+            let z = if k < 0.0 { proj.eye.y / -k } else { f64::INFINITY };
+            row_depth.push(z as f32);
+            // Footprint of one pixel on the ground: z/f across, (z/f)/|k| along the ray; their
+            // geometric mean, in texels, picks the level.
+            let across = z / proj.focal;
+            let footprint = across * (1.0 / k.abs().max(1e-9)).sqrt();
+            let lvl = (footprint / texel).max(1.0).log2().floor();
+            row_level.push(if lvl.is_finite() { lvl.min(30.0) as u8 } else { 30 });
+        }
+        let eye_uv = [(proj.eye.x.rem_euclid(tile) / tile) as f32, (proj.eye.z.rem_euclid(tile) / tile) as f32];
+        Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv }
+    }
+
+    /// Composites the background under the column `col` of `accum` (top row first,
+    /// premultiplied sRGB-encoded RGBA).
+    pub fn fill_column(&self, col: u32, accum: &mut [[f32; 4]]) {
+        let slope = self.proj.column_slope(col);
+        let dir = self.proj.column_dir(col);
+        let horiz = (1.0 + slope * slope).sqrt();
+        let pano = self.panorama.map(|p| PanoColumn::new(p, &self.proj, dir, horiz));
+        let tile = self.ground.map_or(1.0, |g| g.tile) as f64;
+        let (du, dv) = ((dir.x / tile) as f32, (dir.y / tile) as f32);
+        for (row, px) in accum.iter_mut().enumerate() {
+            if px[3] >= OPAQUE {
+                continue;
+            }
+            let z = self.row_depth[row];
+            let c = if z.is_finite() {
+                self.ground_at(row, z, du, dv)
+            } else {
+                match &pano {
+                    Some(p) => p.at(row as u32),
+                    None => sky(self.proj.row_slope(row as u32) / horiz),
+                }
+            };
+            let w = 1.0 - px[3];
+            *px = [px[0] + w * c[0], px[1] + w * c[1], px[2] + w * c[2], 1.0];
+        }
+    }
+
+    #[inline]
+    fn ground_at(&self, row: usize, z: f32, du: f32, dv: f32) -> [f32; 3] {
+        match self.ground {
+            Some(g) => g.sample(self.row_level[row] as usize, self.eye_uv[0] + z * du, self.eye_uv[1] + z * dv),
+            None => self.ground_color,
+        }
+    }
+}
+
+/// Sky gradient for scenes without a panorama, by height per unit distance `k`.
+fn sky(k: f64) -> [f32; 3] {
+    let t = (k.max(0.0).atan() / std::f64::consts::FRAC_PI_2) as f32;
+    let (h, z) = ([0.78, 0.86, 0.95], [0.33, 0.52, 0.84]);
+    std::array::from_fn(|i| h[i] + (z[i] - h[i]) * t.sqrt())
+}
+
+/// One screen column's view of the panorama: two texel columns and v linear in the row.
+struct PanoColumn<'a> {
+    pano: &'a Panorama,
+    c0: usize,
+    c1: usize,
+    fu: f32,
+    /// Row fraction v at row 0 and its step per row.
+    v0: f64,
+    dv: f64,
+}
+
+impl<'a> PanoColumn<'a> {
+    fn new(pano: &'a Panorama, proj: &Projection, dir: glam::DVec2, horiz: f64) -> Self {
+        let yaw = (-dir.x).atan2(-dir.y);
+        let x = Panorama::u_of_yaw(yaw) * pano.width as f64 - 0.5;
+        let x0 = x.floor();
+        let c0 = (x0 as i64).rem_euclid(pano.width as i64) as usize;
+        let c1 = (c0 + 1) % pano.width;
+        let v0 = pano.v_of_slope(proj.row_slope(0) / horiz);
+        let v1 = pano.v_of_slope(proj.row_slope(1) / horiz);
+        PanoColumn { pano, c0, c1, fu: (x - x0) as f32, v0, dv: v1 - v0 }
+    }
+
+    #[inline]
+    fn at(&self, row: u32) -> [f32; 3] {
+        let h = self.pano.height;
+        let y = ((self.v0 + self.dv * row as f64) * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        let y0 = y.floor() as usize;
+        let y1 = (y0 + 1).min(h - 1);
+        let fy = (y - y0 as f64) as f32;
+        let t = &self.pano.texels;
+        let (a, b) = (t[self.c0 * h + y0], t[self.c1 * h + y0]);
+        let (c, d) = (t[self.c0 * h + y1], t[self.c1 * h + y1]);
+        std::array::from_fn(|k| {
+            let top = a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu;
+            let bot = c[k] as f32 + (d[k] as f32 - c[k] as f32) * self.fu;
+            (top + (bot - top) * fy) / 255.0
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn panorama_u_follows_yaw() {
+        assert_eq!(Panorama::u_of_yaw(0.0), 0.5);
+        // Turning right by 90° moves a quarter of the width to the right.
+        assert!((Panorama::u_of_yaw(-std::f64::consts::FRAC_PI_2) - 0.75).abs() < 1e-12);
+        assert!((Panorama::u_of_yaw(std::f64::consts::PI) - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn panorama_v_spans_the_vertical_fov() {
+        let img = image::RgbaImage::new(8, 4);
+        let p = Panorama::from_image(&img, 0.5, 90f32.to_radians());
+        assert!((p.v_of_slope(0.0) - 0.5).abs() < 1e-9);
+        // At 45° up (slope 1) the top edge: 0.5 − 1 / (2 tan 45°) = 0.
+        assert!(p.v_of_slope(1.0).abs() < 1e-6);
+    }
+}

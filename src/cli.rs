@@ -1,0 +1,409 @@
+//! The command line (SPEC §3): one binary, `spritewalk`, with subcommands.
+//!
+//! Parses arguments with clap, loads what each command needs, prints notes and progress to
+//! stderr, and maps errors to exit status 2 (bad input) or 1 (other failures).
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::frame::{RenderOptions, Renderer};
+use crate::scene::Scene;
+use crate::shade::Mode;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
+
+/// The default scene `spritewalk` and `spritewalk walk` open.
+pub const DEFAULT_SCENE: &str = "assets/scenes/default.toml";
+
+#[derive(Parser, Debug)]
+#[command(name = "spritewalk", version, about = "CPU walkthrough of image-based scenes: a 360° panorama, a ground plane and view-morphed billboards relit by the cylindrical shading support of Clua, Dreux and Feijó.", long_about = None, after_help = crate::cli::KEYS_HELP)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// The window's keys, shown by `--help` (the window shows them on H).
+pub const KEYS_HELP: &str = "Without a subcommand: `spritewalk walk assets/scenes/default.toml`.\n\nWindow keys: W/S or Up/Down walk, A/D strafe, Left/Right turn, mouse drag turns and looks, Shift runs, PageUp/PageDown look up/down, M next shading mode, O toggles morphing, Tab selects a light, J/L orbit it, I/K raise/lower it, U toggles the HUD, H help overlay, P screenshot, Esc quits.";
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Windowed walkthrough of a scene (keys: see --help and H in the window).
+    Walk(WalkArgs),
+    /// Render one frame headless to a PNG.
+    Render(RenderArgs),
+    /// Render a camera path headless and report ms per frame.
+    Timedemo(TimedemoArgs),
+    /// Shade one sprite seen from a yaw, at the asset's resolution, to a PNG.
+    Shade(ShadeArgs),
+    /// Ray-cast a built-in object (column, tree, statue, sphere) into a sprite asset, or
+    /// write the procedural `panorama` or `ground` texture.
+    Bake(BakeArgs),
+    /// The run-time-against-error report: table and plot.
+    Tradeoff(TradeoffArgs),
+    /// List the shading modes: name, layers it needs, what it does.
+    Modes,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct WalkArgs {
+    /// Scene file.
+    #[arg(default_value = DEFAULT_SCENE)]
+    pub scene: PathBuf,
+    /// Timeline of key presses and mouse moves to play instead of live input.
+    #[arg(long)]
+    pub script: Option<PathBuf>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Write every frame as a PNG into this folder.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Window size WxH (default: the scene's output size).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    #[command(flatten)]
+    pub skips: SkipArgs,
+}
+
+/// Switches that turn off the frame's skips, to measure them.
+#[derive(Args, Debug, Clone, Default)]
+pub struct SkipArgs {
+    /// Shading mode (overrides the scene's): see `spritewalk modes`.
+    #[arg(long, value_parser = parse_mode)]
+    pub mode: Option<Mode>,
+    /// Use the nearest reference view instead of morphing.
+    #[arg(long)]
+    pub no_morph: bool,
+    /// Draw sprites outside the view too (no frustum culling).
+    #[arg(long)]
+    pub no_cull: bool,
+    /// Shade every sprite from its full-resolution views (no mip levels).
+    #[arg(long)]
+    pub no_mips: bool,
+    /// Shade pixels even when sprites in front already made them opaque.
+    #[arg(long)]
+    pub no_occlusion: bool,
+}
+
+impl SkipArgs {
+    /// The render options these switches give.
+    pub fn options(&self) -> RenderOptions {
+        RenderOptions {
+            mode: self.mode,
+            morph: !self.no_morph,
+            cull: !self.no_cull,
+            mips: !self.no_mips,
+            occlusion: !self.no_occlusion,
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Camera X,Z,YAW_DEG (default: the scene's camera).
+    #[arg(long, value_parser = parse_camera, allow_hyphen_values = true)]
+    pub camera: Option<(f64, f64, f64)>,
+    /// Frame size WxH (default: the scene's output size).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    #[command(flatten)]
+    pub skips: SkipArgs,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PathArg {
+    Sway,
+    Orbit,
+}
+
+#[derive(Args, Debug)]
+pub struct TimedemoArgs {
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Frames to time.
+    #[arg(long, default_value_t = 120)]
+    pub frames: usize,
+    /// Camera path.
+    #[arg(long, value_enum, default_value = "sway")]
+    pub path: PathArg,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Frame size WxH (default: the scene's output size).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    #[command(flatten)]
+    pub skips: SkipArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct ShadeArgs {
+    /// Sprite asset folder (with sprite.toml).
+    pub sprite: PathBuf,
+    /// Viewing yaw in degrees (object frame).
+    #[arg(long, allow_hyphen_values = true)]
+    pub yaw: f64,
+    /// A light X,Y,Z,E (object frame, intensity E) or X,Y,Z,E,R,G,B; repeat for more.
+    #[arg(long = "light", value_parser = parse_light, allow_hyphen_values = true)]
+    pub lights: Vec<[f32; 7]>,
+    /// Ambient term.
+    #[arg(long, default_value_t = 0.15)]
+    pub ambient: f32,
+    /// Shading mode: see `spritewalk modes`.
+    #[arg(long, value_parser = parse_mode, default_value = "cylinder")]
+    pub mode: Mode,
+    /// Use the nearest reference view instead of morphing.
+    #[arg(long)]
+    pub no_morph: bool,
+    /// Output PNG (sRGB, straight alpha).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct BakeArgs {
+    /// column, tree, statue, sphere, panorama or ground.
+    pub object: String,
+    /// Output folder (a file path for panorama and ground).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Reference views K.
+    #[arg(long, default_value_t = 16)]
+    pub views: usize,
+    /// View width in pixels.
+    #[arg(long, default_value_t = 256)]
+    pub width: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct TradeoffArgs {
+    /// Output folder for the table and the plot.
+    #[arg(long, default_value = "out/tradeoff")]
+    pub out: PathBuf,
+    /// A small run, for CI.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+fn parse_mode(s: &str) -> std::result::Result<Mode, String> {
+    Mode::from_name(s).ok_or_else(|| format!("unknown mode `{s}`; expected one of: {}", Mode::names().join(", ")))
+}
+
+fn numbers(s: &str, what: &str) -> std::result::Result<Vec<f64>, String> {
+    s.split(',')
+        .map(|p| {
+            let v: f64 = p.trim().parse().map_err(|_| format!("`{p}` in `{s}` is not a number; expected {what}"))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(format!("`{p}` in `{s}` is not finite; expected {what}"))
+            }
+        })
+        .collect()
+}
+
+/// `X,Z,YAW_DEG`.
+pub fn parse_camera(s: &str) -> std::result::Result<(f64, f64, f64), String> {
+    match numbers(s, "X,Z,YAW_DEG")?[..] {
+        [x, z, yaw] if x.abs() <= 1e9 && z.abs() <= 1e9 && yaw.abs() <= 1e6 => Ok((x, z, yaw)),
+        [_, _, _] => Err(format!("`{s}` is out of range: |x|, |z| <= 1e9, |yaw| <= 1e6")),
+        _ => Err(format!("`{s}`: expected three numbers X,Z,YAW_DEG")),
+    }
+}
+
+/// `WxH`.
+pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 1280x720"))?;
+    let p = |v: &str| v.trim().parse::<u32>().ok().filter(|&n| (1..=crate::scene::MAX_OUTPUT_SIDE).contains(&n));
+    match (p(w), p(h)) {
+        (Some(w), Some(h)) => Ok((w, h)),
+        _ => Err(format!("`{s}`: width and height must be whole numbers in 1..={}", crate::scene::MAX_OUTPUT_SIDE)),
+    }
+}
+
+/// `X,Y,Z,E` or `X,Y,Z,E,R,G,B`.
+pub fn parse_light(s: &str) -> std::result::Result<[f32; 7], String> {
+    let v = numbers(s, "X,Y,Z,E or X,Y,Z,E,R,G,B")?;
+    let v: Vec<f32> = v.into_iter().map(|x| x as f32).collect();
+    match v[..] {
+        [x, y, z, e] if e >= 0.0 => Ok([x, y, z, e, 1.0, 1.0, 1.0]),
+        [x, y, z, e, r, g, b] if e >= 0.0 && r >= 0.0 && g >= 0.0 && b >= 0.0 => Ok([x, y, z, e, r, g, b]),
+        [_, _, _, _] | [_, _, _, _, _, _, _] => Err(format!("`{s}`: intensity and colour must not be negative")),
+        _ => Err(format!("`{s}`: expected X,Y,Z,E or X,Y,Z,E,R,G,B")),
+    }
+}
+
+/// Runs the command line; returns the process exit status.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    match run(cli.command.unwrap_or(Command::Walk(WalkArgs {
+        scene: DEFAULT_SCENE.into(),
+        script: None,
+        frames: None,
+        record: None,
+        size: None,
+        skips: SkipArgs::default(),
+    }))) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("spritewalk: error: {e}");
+            e.exit_code()
+        }
+    }
+}
+
+fn run(cmd: Command) -> Result<()> {
+    match cmd {
+        Command::Walk(a) => walk(a),
+        Command::Render(a) => render(a),
+        Command::Timedemo(a) => timedemo(a),
+        Command::Shade(a) => shade(a),
+        Command::Bake(a) => crate::bake::bake_cli(&a.object, &a.out, a.views, a.width),
+        Command::Tradeoff(a) => crate::tradeoff::run(&a.out, a.quick),
+        Command::Modes => {
+            for m in Mode::ALL {
+                println!("{:<18} {:<22} {}", m.name(), layers_text(m), m.description());
+            }
+            Ok(())
+        }
+    }
+}
+
+fn layers_text(m: Mode) -> &'static str {
+    match m.layers() {
+        crate::shade::Layers::Albedo => "albedo",
+        crate::shade::Layers::AlbedoNormalDepth => "albedo+normal+depth",
+    }
+}
+
+/// Loads a scene, printing its notes to stderr.
+pub fn load_scene(path: &Path) -> Result<Scene> {
+    let t = std::time::Instant::now();
+    let scene = crate::scene::load(path)?;
+    for n in &scene.notes {
+        eprintln!("note: {n}");
+    }
+    eprintln!(
+        "loaded {} ({} sprites, {} assets, {} lights) in {:.2} s",
+        path.display(),
+        scene.sprites.len(),
+        scene.assets.len(),
+        scene.lights.len(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(scene)
+}
+
+fn walk(a: WalkArgs) -> Result<()> {
+    #[cfg(feature = "window")]
+    {
+        let scene = load_scene(&a.scene)?;
+        crate::window::run(&scene, &a)
+    }
+    #[cfg(not(feature = "window"))]
+    {
+        let _ = a;
+        Err(Error::Other("this build has no window (built without the `window` feature)".into()))
+    }
+}
+
+fn render(a: RenderArgs) -> Result<()> {
+    let scene = load_scene(&a.scene)?;
+    let mut cam = Camera::from_start(&scene.camera);
+    if let Some((x, z, yaw)) = a.camera {
+        cam.position = glam::DVec2::new(x, z);
+        cam.yaw = yaw.to_radians();
+    }
+    let (w, h) = a.size.unwrap_or((scene.width, scene.height));
+    let mut r = Renderer::new(&scene);
+    r.options = a.skips.options();
+    let t = std::time::Instant::now();
+    let frame = r.render(&scene, &cam, w, h);
+    let ms = t.elapsed().as_secs_f64() * 1000.0;
+    save_pixmap(&frame, &a.out)?;
+    eprintln!(
+        "rendered {}x{} in {ms:.1} ms (sprites drawn {}, culled {}) -> {}",
+        w,
+        h,
+        r.stats.drawn,
+        r.stats.culled,
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// Writes a pixmap (opaque or premultiplied) as a straight-alpha PNG.
+pub fn save_pixmap(pm: &tiny_skia::Pixmap, path: &Path) -> Result<()> {
+    let mut img = image::RgbaImage::new(pm.width(), pm.height());
+    for (o, p) in img.pixels_mut().zip(pm.pixels()) {
+        let c = p.demultiply();
+        *o = image::Rgba([c.red(), c.green(), c.blue(), c.alpha()]);
+    }
+    crate::color::save_rgba8(&img, path)
+}
+
+fn timedemo(a: TimedemoArgs) -> Result<()> {
+    if a.frames == 0 || a.frames > 1_000_000 {
+        return Err(Error::Usage(format!("--frames must be in 1..=1000000, got {}", a.frames)));
+    }
+    let scene = load_scene(&a.scene)?;
+    let path = match a.path {
+        PathArg::Sway => crate::timedemo::Path::Sway,
+        PathArg::Orbit => crate::timedemo::Path::Orbit,
+    };
+    let size = a.size.unwrap_or((scene.width, scene.height));
+    let n = a.frames;
+    let t = crate::timedemo::run(&scene, path, n, a.skips.options(), size, |i| {
+        if (i + 1) % 30 == 0 || i + 1 == n {
+            eprint!("\rframe {}/{n}", i + 1);
+        }
+    });
+    eprintln!();
+    if a.json {
+        println!("{}", t.to_json());
+    } else {
+        println!("{}", t.to_text());
+    }
+    Ok(())
+}
+
+fn shade(a: ShadeArgs) -> Result<()> {
+    if !a.yaw.is_finite() || !a.ambient.is_finite() || a.ambient < 0.0 {
+        return Err(Error::Usage("--yaw and --ambient must be finite numbers, --ambient not negative".into()));
+    }
+    let asset = crate::asset::SpriteAsset::load(&a.sprite)?;
+    for n in &asset.notes {
+        eprintln!("note: {n}");
+    }
+    let lights: Vec<_> = a
+        .lights
+        .iter()
+        .map(|l| crate::frame::object_light(glam::Vec3::new(l[0], l[1], l[2]), l[3], glam::Vec3::new(l[4], l[5], l[6])))
+        .collect();
+    let img = crate::frame::shade_sprite(&asset, a.yaw.to_radians(), &lights, a.ambient, a.mode, !a.no_morph);
+    img.save_png(&a.out)?;
+    eprintln!("shaded {} at yaw {}° ({}) -> {}", a.sprite.display(), a.yaw, a.mode.name(), a.out.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn argument_parsers() {
+        assert_eq!(parse_camera("1,-2.5,90"), Ok((1.0, -2.5, 90.0)));
+        assert!(parse_camera("1,2").is_err());
+        assert!(parse_camera("1,nan,2").is_err());
+        assert_eq!(parse_size("640x360"), Ok((640, 360)));
+        assert!(parse_size("0x10").is_err());
+        assert!(parse_size("640").is_err());
+        assert_eq!(parse_light("1,2,3,0.5"), Ok([1.0, 2.0, 3.0, 0.5, 1.0, 1.0, 1.0]));
+        assert!(parse_light("1,2,3,-1").is_err());
+        assert!(parse_mode("cylinder").is_ok() && parse_mode("nope").is_err());
+    }
+}

@@ -1,0 +1,172 @@
+//! Cull stage: which sprites a frame can show, where, and in which order.
+//!
+//! Input: the projection and a sprite's base position, scale and support size. Output: its
+//! `Billboard` — the plane turned to face the camera about the vertical axis (the paper's
+//! operator R), its screen column range after near-plane clipping, and its depth — or `None`
+//! when it cannot reach the frame. All geometry is relative to the eye, in f64.
+
+use crate::camera::{Projection, NEAR};
+use glam::{DVec2, DVec3};
+
+/// A sprite's billboard for one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Billboard {
+    /// Eye minus base centre, horizontal (x, z).
+    pub eye_rel: DVec2,
+    /// Unit plane normal towards the eye (x, z): d(φ_w).
+    pub n: DVec2,
+    /// Unit in-plane right axis (x, z): r(φ_w).
+    pub t: DVec2,
+    /// Viewing yaw φ_w in the world: n = (sin φ_w, cos φ_w).
+    pub yaw: f64,
+    /// Scaled support radius and height.
+    pub radius: f64,
+    pub height: f64,
+    /// Depth of the base centre along the view axis (the sort key).
+    pub depth: f64,
+    /// Screen columns [x0, x1) the billboard may cover.
+    pub cols: (u32, u32),
+}
+
+/// Where one screen column's ray meets the billboard.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ColumnHit {
+    /// Horizontal image coordinate, 0..1 left to right.
+    pub u: f64,
+    /// Depth along the view axis.
+    pub z: f64,
+    /// Screen y of the billboard's bottom (height 0) and top (height H) in this column.
+    pub y_bottom: f64,
+    pub y_top: f64,
+}
+
+impl Billboard {
+    /// Sets up the billboard of a sprite at `base` (x, z) or returns `None` if culled.
+    pub fn new(proj: &Projection, base: DVec2, radius: f64, height: f64, cull: bool) -> Option<Billboard> {
+        let eye = DVec2::new(proj.eye.x, proj.eye.z);
+        let eye_rel = eye - base;
+        let dist = eye_rel.length();
+        // On the axis the facing is undefined: face the camera's view instead (stable).
+        let n = if dist > 1e-9 && dist.is_finite() { eye_rel / dist } else { -proj.forward };
+        let t = DVec2::new(n.y, -n.x);
+        let yaw = n.x.atan2(n.y);
+        let depth = (-eye_rel).dot(proj.forward);
+        let mut bb = Billboard { eye_rel, n, t, yaw, radius, height, depth, cols: (0, proj.width) };
+        if !cull {
+            return Some(bb);
+        }
+        bb.cols = bb.column_range(proj)?;
+        bb.vertically_visible(proj).then_some(bb)
+    }
+
+    /// Screen columns of the segment base ± R·t after clipping it to the near plane.
+    fn column_range(&self, proj: &Projection) -> Option<(u32, u32)> {
+        let cam = |a: f64| {
+            let p = -self.eye_rel + self.t * a;
+            DVec2::new(p.dot(proj.right), p.dot(proj.forward))
+        };
+        let (mut p0, mut p1) = (cam(-self.radius), cam(self.radius));
+        if p0.y < NEAR && p1.y < NEAR {
+            return None;
+        }
+        if p0.y < NEAR {
+            p0 = p0 + (p1 - p0) * ((NEAR - p0.y) / (p1.y - p0.y));
+        } else if p1.y < NEAR {
+            p1 = p1 + (p0 - p1) * ((NEAR - p1.y) / (p0.y - p1.y));
+        }
+        let sx = |p: DVec2| proj.cx + proj.focal * p.x / p.y.max(NEAR);
+        let (a, b) = (sx(p0), sx(p1));
+        let (lo, hi) = (a.min(b).floor().max(0.0), a.max(b).ceil().min(proj.width as f64));
+        (lo < hi).then(|| (lo as u32, hi as u32))
+    }
+
+    /// Whether the billboard's vertical extent at its nearest depth meets the frame.
+    fn vertically_visible(&self, proj: &Projection) -> bool {
+        let near = (self.depth - self.radius).max(NEAR);
+        let bottom = proj.cy + proj.focal * proj.eye.y / near;
+        let top = proj.cy - proj.focal * (self.height - proj.eye.y) / near;
+        let far = (self.depth + self.radius).max(NEAR);
+        let (bf, tf) =
+            (proj.cy + proj.focal * proj.eye.y / far, proj.cy - proj.focal * (self.height - proj.eye.y) / far);
+        bottom.max(bf) >= 0.0 && top.min(tf) <= proj.height as f64
+    }
+
+    /// The ray through the centre of column `col` against the billboard plane.
+    #[inline]
+    pub fn hit(&self, proj: &Projection, col: u32) -> Option<ColumnHit> {
+        let d = proj.column_dir(col);
+        let dn = d.dot(self.n);
+        let dist = self.eye_rel.dot(self.n);
+        if dn >= 0.0 || dist <= 0.0 {
+            return None;
+        }
+        let z = dist / -dn;
+        if !(z >= NEAR && z.is_finite()) {
+            return None;
+        }
+        let a = self.eye_rel.dot(self.t) + z * d.dot(self.t);
+        let u = (a / self.radius + 1.0) / 2.0;
+        if !(0.0..1.0).contains(&u) {
+            return None;
+        }
+        let f = proj.focal / z;
+        Some(ColumnHit { u, z, y_bottom: proj.cy + f * proj.eye.y, y_top: proj.cy - f * (self.height - proj.eye.y) })
+    }
+
+    /// Height on screen at the base centre's depth, pixels (picks the mip level).
+    pub fn screen_height(&self, proj: &Projection) -> f64 {
+        proj.focal * self.height / self.depth.max(NEAR)
+    }
+
+    /// The world point of image coordinates (u, h): for tests and tools.
+    pub fn point(&self, proj: &Projection, u: f64, h: f64) -> DVec3 {
+        let eye = DVec2::new(proj.eye.x, proj.eye.z);
+        let p = eye - self.eye_rel + self.t * ((2.0 * u - 1.0) * self.radius);
+        DVec3::new(p.x, h, p.y)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+
+    fn proj() -> Projection {
+        Camera { position: DVec2::ZERO, eye_height: 1.0, yaw: 0.0, hfov: 90f64.to_radians(), pitch: 0.0 }
+            .projection(200, 100)
+    }
+
+    #[test]
+    fn centred_billboard_columns_and_heights() {
+        // Sprite 10 m ahead, R = 1, H = 2: columns 100 ± 100·1/10 = [90, 110); the bottom
+        // (1 m below the eye) at 50 + 100·1/10 = 60, the top at 50 − 100·1/10 = 40.
+        let p = proj();
+        let b = Billboard::new(&p, DVec2::new(0.0, -10.0), 1.0, 2.0, true).unwrap();
+        assert_eq!(b.cols, (90, 110));
+        let h = b.hit(&p, 100).unwrap();
+        assert!((h.u - 0.5 - 0.5 / 20.0).abs() < 1e-9);
+        assert!((h.y_bottom - 60.0).abs() < 1e-9 && (h.y_top - 40.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn behind_the_camera_is_culled() {
+        assert!(Billboard::new(&proj(), DVec2::new(0.0, 10.0), 1.0, 2.0, true).is_none());
+        assert!(Billboard::new(&proj(), DVec2::new(100.0, -1.0), 1.0, 2.0, true).is_none());
+    }
+
+    #[test]
+    fn off_centre_edges_differ_in_height() {
+        // The billboard faces the eye, so its edges are at different depths: n = (−0.6, 0.8),
+        // t = (0.8, 0.6); the left edge (5.2, −8.6) is 8.6 m deep, the right (6.8, −7.4) 7.4 m.
+        // A vertical edge at depth z is f·H/z pixels tall: 100·2/8.6 and 100·2/7.4.
+        let p = proj();
+        let b = Billboard::new(&p, DVec2::new(6.0, -8.0), 1.0, 2.0, true).unwrap();
+        let l = b.hit(&p, b.cols.0).unwrap();
+        let r = b.hit(&p, b.cols.1 - 1).unwrap();
+        // Edge columns sample near (not at) the edges: within a column's depth change.
+        assert!(((l.y_bottom - l.y_top) - 200.0 / 8.6).abs() < 0.3, "{l:?}");
+        assert!(((r.y_bottom - r.y_top) - 200.0 / 7.4).abs() < 0.3, "{r:?}");
+        // Screen x of the edges: 100 + 100·5.2/8.6 = 160.47 and 100 + 100·6.8/7.4 = 191.89.
+        assert_eq!(b.cols, (160, 192));
+    }
+}

@@ -1,0 +1,365 @@
+//! The frame: runs the stages in order and owns what persists between frames.
+//!
+//! scene + camera → cull (`cull`) → view selection and morph (`morph`) → shading set-up
+//! (`shade`, maps cached per sprite) → sprites composited front to back into column strips
+//! (`raster`) → background under them (`background`) → tiny-skia pixmap. Strips are owned by
+//! one task each and sprites are ordered by (depth, id), so any thread count gives the same
+//! bytes; no float is reduced across threads.
+
+use crate::asset::View;
+use crate::background::Background;
+use crate::camera::{Camera, Projection};
+use crate::color::to_u8;
+use crate::cull::Billboard;
+use crate::raster::{ColumnDrawer, DrawSprite};
+use crate::scene::{Falloff, Scene, SpriteInstance};
+use crate::shade::{Facing, Mode, ShadeLight, Shader, ShaderInputs, SpriteShader, SupportMaps};
+use glam::Vec3;
+use rayon::prelude::*;
+use std::borrow::Cow;
+use tiny_skia::Pixmap;
+
+/// Screen columns per strip: the unit of parallel work.
+pub const STRIP: usize = 16;
+
+/// Switches for each skip and feature, so that their effect can be measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderOptions {
+    /// Overrides the scene's shading mode.
+    pub mode: Option<Mode>,
+    /// Morph between reference views (else the nearest view).
+    pub morph: bool,
+    /// Frustum culling of sprites.
+    pub cull: bool,
+    /// Shade from the mip level near the sprite's screen size (else level 0).
+    pub mips: bool,
+    /// Stop shading a pixel once it is opaque (front-to-back early out).
+    pub occlusion: bool,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions { mode: None, morph: true, cull: true, mips: true, occlusion: true }
+    }
+}
+
+/// Counts of the last frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameStats {
+    pub sprites: usize,
+    pub drawn: usize,
+    pub culled: usize,
+    /// Light maps (one light, one support, one resolution) built for this frame.
+    pub maps_built: usize,
+}
+
+/// What a sprite keeps between frames: its support maps, per mip level and kind.
+#[derive(Default)]
+struct SpriteState {
+    /// Index `2·level + literal`.
+    maps: Vec<Option<SupportMaps>>,
+}
+
+/// A renderer for one scene: per-sprite caches and reusable buffers.
+pub struct Renderer {
+    states: Vec<SpriteState>,
+    accum: Vec<[f32; 4]>,
+    pub options: RenderOptions,
+    pub stats: FrameStats,
+    /// Light maps built since the renderer was made.
+    pub total_maps_built: u64,
+}
+
+/// A sprite that survived culling, with its set-up for this frame.
+struct Visible {
+    id: usize,
+    billboard: Billboard,
+    level: usize,
+    /// Viewing yaw in the object frame.
+    phi: f64,
+    mode: Mode,
+    lights: Vec<ShadeLight>,
+    colors: Vec<Vec3>,
+    built: usize,
+}
+
+impl Renderer {
+    /// A renderer for `scene` with default options.
+    pub fn new(scene: &Scene) -> Renderer {
+        Renderer {
+            states: (0..scene.sprites.len()).map(|_| SpriteState::default()).collect(),
+            accum: Vec::new(),
+            options: RenderOptions::default(),
+            stats: FrameStats::default(),
+            total_maps_built: 0,
+        }
+    }
+
+    /// Renders a `width`×`height` frame.
+    pub fn render(&mut self, scene: &Scene, camera: &Camera, width: u32, height: u32) -> Pixmap {
+        let mut pm = Pixmap::new(width.max(1), height.max(1)).expect("a non-zero frame size");
+        self.render_into(scene, camera, &mut pm);
+        pm
+    }
+
+    /// Renders into `out`, whose size is the frame size.
+    pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
+        let proj = camera.projection(out.width(), out.height());
+        if self.states.len() != scene.sprites.len() {
+            self.states.resize_with(scene.sprites.len(), SpriteState::default);
+        }
+        let visible = self.prepare(scene, &proj);
+        let views: Vec<Cow<View>> = visible
+            .par_iter()
+            .map(|v| crate::morph::select(&scene.assets[scene.sprites[v.id].asset], v.phi, v.level, self.options.morph))
+            .collect();
+        let states = &self.states;
+        let shaders: Vec<SpriteShader> =
+            visible.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
+        let draws: Vec<DrawSprite> =
+            visible.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        let (w, h) = (proj.width as usize, proj.height as usize);
+        let mut accum = std::mem::take(&mut self.accum);
+        accum.clear();
+        accum.resize(w * h, [0.0; 4]);
+        let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+        let occlusion = self.options.occlusion;
+        accum.par_chunks_mut(STRIP * h).enumerate().for_each(|(s, strip)| {
+            draw_strip(&proj, &draws, &shaders, (s * STRIP) as u32, strip, occlusion);
+            for (i, col) in strip.chunks_exact_mut(h).enumerate() {
+                bg.fill_column((s * STRIP + i) as u32, col);
+            }
+        });
+        write_pixmap(&accum, w, h, out);
+        drop(shaders);
+        drop(draws);
+        self.accum = accum;
+        self.stats.maps_built = visible.iter().map(|v| v.built).sum();
+        self.total_maps_built += self.stats.maps_built as u64;
+        self.stats.drawn = visible.len();
+        self.stats.sprites = scene.sprites.len();
+        self.stats.culled = self.stats.sprites - self.stats.drawn;
+    }
+
+    /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).
+    fn prepare(&mut self, scene: &Scene, proj: &Projection) -> Vec<Visible> {
+        let opts = self.options;
+        let mut visible: Vec<Visible> = scene
+            .sprites
+            .par_iter()
+            .zip(self.states.par_iter_mut())
+            .enumerate()
+            .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, id, s, st))
+            .collect();
+        visible.sort_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
+        visible
+    }
+}
+
+fn shader_for<'a>(states: &'a [SpriteState], scene: &Scene, v: &'a Visible, view: &'a View) -> SpriteShader<'a> {
+    let s = &scene.sprites[v.id];
+    let maps = v.mode.support_maps().and_then(|lit| states[v.id].maps.get(2 * v.level + lit as usize)?.as_ref());
+    SpriteShader::new(ShaderInputs {
+        mode: v.mode,
+        view,
+        facing: Facing::from_yaw(v.billboard.yaw as f32),
+        radius: v.billboard.radius as f32,
+        height: v.billboard.height as f32,
+        scale: s.scale as f32,
+        yaw: s.yaw as f32,
+        lights: &v.lights,
+        colors: &v.colors,
+        ambient: scene.shading.ambient,
+        maps,
+    })
+}
+
+/// Lights relative to a sprite's base centre (computed in f64, then narrowed: precise at any
+/// distance from the origin).
+pub fn relative_lights(scene: &Scene, base: glam::DVec2) -> Vec<ShadeLight> {
+    scene
+        .lights
+        .iter()
+        .map(|l| ShadeLight {
+            position: Vec3::new((l.position.x - base.x) as f32, l.position.y as f32, (l.position.z - base.y) as f32),
+            intensity: l.intensity,
+            color: l.color,
+            inverse_square: l.falloff == Falloff::InverseSquare,
+        })
+        .collect()
+}
+
+fn prepare_sprite(
+    scene: &Scene,
+    proj: &Projection,
+    opts: &RenderOptions,
+    id: usize,
+    s: &SpriteInstance,
+    st: &mut SpriteState,
+) -> Option<Visible> {
+    let asset = &scene.assets[s.asset];
+    let billboard =
+        Billboard::new(proj, s.position, asset.radius as f64 * s.scale, asset.height as f64 * s.scale, opts.cull)?;
+    let levels = asset.views[0].len();
+    let level = if opts.mips { mip_level(asset.size().1, billboard.screen_height(proj), levels) } else { 0 };
+    let mode = opts.mode.unwrap_or(scene.shading.mode).for_asset(asset);
+    let lights = relative_lights(scene, s.position);
+    let colors = lights.iter().map(|l| l.color).collect();
+    let mut built = 0;
+    if let Some(literal) = mode.support_maps() {
+        let slot = 2 * level + literal as usize;
+        if st.maps.len() <= slot {
+            st.maps.resize_with(slot + 1, || None);
+        }
+        let (r, h) = (billboard.radius as f32, billboard.height as f32);
+        let m = crate::shade::support::rim_components((asset.map_resolution >> level).max(1));
+        let maps = &mut st.maps[slot];
+        if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h) {
+            *maps = Some(SupportMaps::new(m, r, h, literal));
+        }
+        built = maps.as_mut().map_or(0, |mp| mp.update(&lights));
+    }
+    let phi = billboard.yaw - s.yaw;
+    Some(Visible { id, billboard, level, phi, mode, lights, colors, built })
+}
+
+/// The mip level whose height is the smallest at least the sprite's screen height.
+pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize {
+    if !(screen_height > 0.0) {
+        return levels - 1;
+    }
+    let l = (base_height as f64 / screen_height).log2().floor();
+    if l.is_finite() && l > 0.0 {
+        (l as usize).min(levels - 1)
+    } else {
+        0
+    }
+}
+
+/// Draws every sprite that overlaps the strip starting at column `x0`, front to back.
+fn draw_strip(
+    proj: &Projection,
+    draws: &[DrawSprite],
+    shaders: &[SpriteShader],
+    x0: u32,
+    strip: &mut [[f32; 4]],
+    occlusion: bool,
+) {
+    let h = proj.height as usize;
+    let x1 = x0 + (strip.len() / h) as u32;
+    let mut d = Drawers::new(occlusion);
+    for (sprite, shader) in draws.iter().zip(shaders) {
+        let (a, b) = sprite.billboard.cols;
+        let (lo, hi) = (a.max(x0), b.min(x1));
+        if lo >= hi {
+            continue;
+        }
+        match shader {
+            SpriteShader::Unshaded(s) => columns(&mut d.unshaded, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::Flat(s) => columns(&mut d.flat, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip),
+        }
+    }
+}
+
+fn columns<S: Shader>(
+    d: &mut ColumnDrawer<S::Column>,
+    proj: &Projection,
+    sprite: &DrawSprite,
+    shader: &S,
+    cols: std::ops::Range<u32>,
+    x0: u32,
+    strip: &mut [[f32; 4]],
+) {
+    let h = proj.height as usize;
+    for x in cols {
+        let i = (x - x0) as usize;
+        d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]);
+    }
+}
+
+/// One drawer per shader type, so scratch is reused across the sprites of a strip.
+struct Drawers {
+    unshaded: ColumnDrawer<()>,
+    flat: ColumnDrawer<()>,
+    cylinder: ColumnDrawer<crate::shade::cylinder::CylinderColumn>,
+    normalmap: ColumnDrawer<crate::shade::basic::NormalMapColumn>,
+}
+
+impl Drawers {
+    fn new(occlusion: bool) -> Self {
+        Drawers {
+            unshaded: ColumnDrawer::new(occlusion),
+            flat: ColumnDrawer::new(occlusion),
+            cylinder: ColumnDrawer::new(occlusion),
+            normalmap: ColumnDrawer::new(occlusion),
+        }
+    }
+}
+
+/// Copies the column-major accumulation buffer into the (row-major, premultiplied) pixmap.
+fn write_pixmap(accum: &[[f32; 4]], w: usize, h: usize, out: &mut Pixmap) {
+    out.data_mut().par_chunks_mut(w * 4).enumerate().for_each(|(y, row)| {
+        for (x, px) in row.chunks_exact_mut(4).enumerate() {
+            let a = accum[x * h + y];
+            px.copy_from_slice(&[to_u8(a[0]), to_u8(a[1]), to_u8(a[2]), to_u8(a[3])]);
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mip_level_picks_the_level_just_above_screen_size() {
+        assert_eq!(mip_level(512, 600.0, 10), 0);
+        assert_eq!(mip_level(512, 512.0, 10), 0);
+        assert_eq!(mip_level(512, 255.0, 10), 1);
+        assert_eq!(mip_level(512, 20.0, 10), 4);
+        assert_eq!(mip_level(512, 0.001, 10), 9);
+        assert_eq!(mip_level(512, f64::NAN, 10), 9);
+    }
+}
+
+/// A light of `spritewalk shade`: object frame, white unless a colour is given.
+pub fn object_light(position: Vec3, intensity: f32, color: Vec3) -> ShadeLight {
+    ShadeLight { position, intensity, color, inverse_square: false }
+}
+
+/// Shades one sprite seen from object-frame yaw `yaw` (radians) at the asset's resolution,
+/// orthographic as in SPEC §1: the image the model produces before compositing. The sprite
+/// stands at the origin with yaw 0, so lights are in the object frame.
+pub fn shade_sprite(
+    asset: &crate::asset::SpriteAsset,
+    yaw: f64,
+    lights: &[ShadeLight],
+    ambient: f32,
+    mode: Mode,
+    morph: bool,
+) -> crate::color::LinearImage {
+    let view = crate::morph::select(asset, yaw, 0, morph);
+    let mode = mode.for_asset(asset);
+    let maps = mode.support_maps().map(|literal| {
+        let m = crate::shade::support::rim_components(asset.map_resolution);
+        let mut maps = SupportMaps::new(m, asset.radius, asset.height, literal);
+        maps.update(lights);
+        maps
+    });
+    let colors: Vec<Vec3> = lights.iter().map(|l| l.color).collect();
+    let shader = SpriteShader::new(ShaderInputs {
+        mode,
+        view: &view,
+        facing: Facing::from_yaw(yaw as f32),
+        radius: asset.radius,
+        height: asset.height,
+        scale: 1.0,
+        yaw: 0.0,
+        lights,
+        colors: &colors,
+        ambient,
+        maps: maps.as_ref(),
+    });
+    crate::shade::shade_view(&shader, &view)
+}

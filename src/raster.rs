@@ -1,0 +1,84 @@
+//! Composite stage: draws prepared sprites into a column-major frame, front to back.
+//!
+//! Input: one screen column's slice of the accumulation buffer (top row first, premultiplied
+//! sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
+//! texels composited *under* what is already there (front to back), skipping transparent runs
+//! through the per-column spans and, optionally, pixels that are already opaque.
+
+use crate::asset::View;
+use crate::background::OPAQUE;
+use crate::camera::Projection;
+use crate::color::{encode_fast, linear_to_srgb_table, ENCODE_STEPS};
+use crate::cull::Billboard;
+use crate::shade::Shader;
+
+/// What a sprite needs to be drawn: its billboard and the view it shows.
+pub struct DrawSprite<'a> {
+    pub billboard: Billboard,
+    pub view: &'a View,
+}
+
+/// Per-strip scratch for one shader's column type.
+pub struct ColumnDrawer<C> {
+    col: C,
+    table: &'static [f32; ENCODE_STEPS + 1],
+    /// Skip pixels that are already opaque (front-to-back early out).
+    pub occlusion: bool,
+}
+
+impl<C: Default> ColumnDrawer<C> {
+    /// A drawer with fresh scratch.
+    pub fn new(occlusion: bool) -> Self {
+        ColumnDrawer { col: C::default(), table: linear_to_srgb_table(), occlusion }
+    }
+
+    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first).
+    #[inline]
+    pub fn draw<S: Shader<Column = C>>(
+        &mut self,
+        proj: &Projection,
+        sprite: &DrawSprite,
+        shader: &S,
+        x: u32,
+        accum: &mut [[f32; 4]],
+    ) {
+        let Some(hit) = sprite.billboard.hit(proj, x) else { return };
+        let view = sprite.view;
+        let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
+        let Some(span) = view.spans[c] else { return };
+        let px_h = hit.y_bottom - hit.y_top;
+        if !(px_h > 0.0) {
+            return;
+        }
+        let rows_per_px = view.height as f64 / px_h;
+        // Screen rows whose centre falls on the span's texel rows y1..=y2.
+        let y_lo = hit.y_bottom - (span.y2 + 1) as f64 / rows_per_px;
+        let y_hi = hit.y_bottom - span.y1 as f64 / rows_per_px;
+        let first = (y_lo - 0.5).ceil().max(0.0);
+        let end = (y_hi - 0.5).ceil().min(accum.len() as f64);
+        if !(first < end) {
+            return;
+        }
+        shader.column(c, &mut self.col);
+        let column = &view.albedo[c * view.height..(c + 1) * view.height];
+        for i in first as usize..end as usize {
+            let px = &mut accum[i];
+            if self.occlusion && px[3] >= OPAQUE {
+                continue;
+            }
+            let rf = (hit.y_bottom - (i as f64 + 0.5)) * rows_per_px;
+            let r = (rf.max(0.0) as usize).clamp(span.y1 as usize, span.y2 as usize);
+            let texel = column[r];
+            let a = texel[3];
+            if a <= 0.0 {
+                continue;
+            }
+            let rgb = shader.pixel(&self.col, r, texel);
+            let w = (1.0 - px[3]) * a;
+            px[0] += w * encode_fast(self.table, rgb[0]);
+            px[1] += w * encode_fast(self.table, rgb[1]);
+            px[2] += w * encode_fast(self.table, rgb[2]);
+            px[3] += w;
+        }
+    }
+}

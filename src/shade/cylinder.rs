@@ -1,0 +1,214 @@
+//! The paper's per-pixel model on the support (§3.3, eq. 3–7; SPEC §4 "read exactly").
+//!
+//! Input: the sprite's facing (plane normal n = d(φ), in-plane axis t = r(φ)), the view's
+//! width and spans, and the support maps. Output: shaded linear colour per texel. Everything
+//! that depends only on the column (eq. 3–4: P_c, Nc, rim index j, the rim light vectors and
+//! the cull) is computed once per column; eq. 5–7 run per pixel.
+
+use super::support::SupportMaps;
+use super::Shader;
+use crate::asset::Span;
+use glam::Vec3;
+
+/// The sprite plane's orientation in the frame the maps live in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Facing {
+    /// n = d(φ) = (sin φ, 0, cos φ): from the axis towards the viewer.
+    pub n: Vec3,
+    /// t = r(φ) = (cos φ, 0, −sin φ): the image's right axis.
+    pub t: Vec3,
+}
+
+impl Facing {
+    /// The facing of a viewing yaw φ (radians).
+    pub fn from_yaw(phi: f32) -> Facing {
+        Facing { n: Vec3::new(phi.sin(), 0.0, phi.cos()), t: Vec3::new(phi.cos(), 0.0, -phi.sin()) }
+    }
+}
+
+/// Column c's point on the support and its rim component (eq. 3–4 as SPEC §4 reads them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ColumnGeom {
+    /// x_c = ((c + ½)/W)·2R − R (the paper's 2kS_c/C_resX lacks the −R).
+    pub x: f32,
+    /// P_c = x_c·t + sqrt(R² − x_c²)·n: the front surface point.
+    pub p: Vec3,
+    /// Nc = P_c / R: the lateral normal.
+    pub nc: Vec3,
+    /// j = ⌊angle(P_c)/2π · M⌋ mod M, angle by atan2 in [0, 2π) (never the paper's Arccos).
+    pub j: usize,
+}
+
+/// Eq. 3–4: maps image column `c` of a `width`-wide view onto the support.
+pub fn column_geometry(c: usize, width: usize, radius: f32, facing: &Facing, m: usize) -> ColumnGeom {
+    let x = ((c as f32 + 0.5) / width as f32) * 2.0 * radius - radius;
+    let front = (radius * radius - x * x).max(0.0).sqrt();
+    let p = facing.t * x + facing.n * front;
+    let nc = p / radius;
+    let angle = p.z.atan2(p.x).rem_euclid(std::f32::consts::TAU);
+    let j = ((angle / std::f32::consts::TAU * m as f32) as usize) % m;
+    ColumnGeom { x, p, nc, j }
+}
+
+/// The interpolation parameter of row `r` in a column's span (SPEC §4, eq. 5):
+/// t = (r − Y1)/C_resY, and ½ when C_resY = 0.
+pub fn span_t(r: usize, span: Span) -> f32 {
+    let res = span.res_y();
+    if res == 0 {
+        0.5
+    } else {
+        ((r as f32 - span.y1 as f32) / res as f32).clamp(0.0, 1.0)
+    }
+}
+
+/// Eq. 5: l = t·Lu[j] + (1 − t)·Ll[j].
+#[inline]
+pub fn eq5_light(t: f32, lu: Vec3, ll: Vec3) -> Vec3 {
+    lu * t + ll * (1.0 - t)
+}
+
+/// Eq. 6 with s = 1 − t (the paper's (1 − y)/C_resY is a typo: the top must tilt up):
+/// N = normalize(Nc + (1 − s)·Ns − s·Ns), Ns = ŷ.
+#[inline]
+pub fn eq6_normal(nc: Vec3, t: f32) -> Vec3 {
+    let s = 1.0 - t;
+    (nc + Vec3::Y * (1.0 - s) - Vec3::Y * s).normalize_or_zero()
+}
+
+/// Eq. 7 with SPEC §4's additions: albedo·(ambient + Σ_i color_i·max(0, l_i·N)).
+#[inline]
+pub fn eq7_colour(albedo: Vec3, ambient: f32, lit: Vec3) -> Vec3 {
+    albedo * (Vec3::splat(ambient) + lit)
+}
+
+/// The cull that never changes a pixel: light vectors `lu`, `ll` contribute nothing for any
+/// normal eq. 6 can give at a column with lateral normal `nc` (N ∝ Nc + m·Ns, m ∈ [−1, 1], and
+/// l·N is linear in m for each rim vector, so checking m = ±1 for both suffices).
+pub fn provably_dark(nc: Vec3, lu: Vec3, ll: Vec3) -> bool {
+    let (up, down) = (nc + Vec3::Y, nc - Vec3::Y);
+    lu.dot(up) <= 0.0 && lu.dot(down) <= 0.0 && ll.dot(up) <= 0.0 && ll.dot(down) <= 0.0
+}
+
+/// `cylinder` and `cylinder-literal`: the paper's model over one view.
+pub struct CylinderShader<'a> {
+    pub maps: &'a SupportMaps,
+    pub facing: Facing,
+    pub width: usize,
+    pub spans: &'a [Option<Span>],
+    pub colors: &'a [Vec3],
+    pub ambient: f32,
+}
+
+/// What a column of the cylinder model keeps: Nc, its span and the lights that can reach it.
+#[derive(Default)]
+pub struct CylinderColumn {
+    nc: Vec3,
+    span: Option<Span>,
+    /// (Lu[j], Ll[j], colour) of the lights not culled at this column.
+    lights: Vec<(Vec3, Vec3, Vec3)>,
+}
+
+impl Shader for CylinderShader<'_> {
+    type Column = CylinderColumn;
+
+    fn column(&self, c: usize, col: &mut CylinderColumn) {
+        let g = column_geometry(c, self.width, self.maps.radius, &self.facing, self.maps.m);
+        col.nc = g.nc;
+        col.span = self.spans.get(c).copied().flatten();
+        col.lights.clear();
+        for (map, &color) in self.maps.lights.iter().zip(self.colors) {
+            let (lu, ll) = (map.upper[g.j], map.lower[g.j]);
+            if !provably_dark(g.nc, lu, ll) {
+                col.lights.push((lu, ll, color));
+            }
+        }
+    }
+
+    #[inline]
+    fn pixel(&self, col: &CylinderColumn, r: usize, albedo: [f32; 4]) -> [f32; 3] {
+        let t = col.span.map_or(0.5, |s| span_t(r, s));
+        let n = eq6_normal(col.nc, t);
+        let mut lit = Vec3::ZERO;
+        for &(lu, ll, color) in &col.lights {
+            lit += color * eq5_light(t, lu, ll).dot(n).max(0.0);
+        }
+        eq7_colour(Vec3::new(albedo[0], albedo[1], albedo[2]), self.ambient, lit).to_array()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eq3_eq4_column_mapping_by_hand() {
+        // φ = 0: n = +z, t = +x. W = 4, R = 1: column 3 has x = (3.5/4)·2 − 1 = 0.75,
+        // P = (0.75, 0, sqrt(1 − 0.5625) = 0.661438); angle = atan2(0.661438, 0.75) = 0.722734 rad;
+        // with M = 8: j = ⌊0.722734 / 2π · 8⌋ = ⌊0.920217⌋ = 0.
+        let f = Facing::from_yaw(0.0);
+        let g = column_geometry(3, 4, 1.0, &f, 8);
+        assert!((g.x - 0.75).abs() < 1e-6);
+        assert!((g.p - Vec3::new(0.75, 0.0, 0.661_438)).length() < 1e-5);
+        assert!((g.nc.length() - 1.0).abs() < 1e-6);
+        assert_eq!(g.j, 0);
+        // Column 0: x = −0.75, angle = π − 0.722734 = 2.418858 → j = ⌊3.07978⌋ = 3.
+        assert_eq!(column_geometry(0, 4, 1.0, &f, 8).j, 3);
+    }
+
+    #[test]
+    fn eq4_uses_atan2_over_the_full_circle() {
+        // φ = π: n = −z, the front surface has z < 0, angles in (π, 2π): j in the upper half.
+        let f = Facing::from_yaw(std::f32::consts::PI);
+        for c in 0..16 {
+            let g = column_geometry(c, 16, 1.0, &f, 64);
+            assert!(g.j >= 32 && g.j < 64, "c={c} j={}", g.j);
+        }
+    }
+
+    #[test]
+    fn eq5_interpolates_between_rims() {
+        let (lu, ll) = (Vec3::new(0.0, 2.0, 0.0), Vec3::new(2.0, 0.0, 0.0));
+        assert_eq!(eq5_light(1.0, lu, ll), lu);
+        assert_eq!(eq5_light(0.0, lu, ll), ll);
+        assert!((eq5_light(0.25, lu, ll) - Vec3::new(1.5, 0.5, 0.0)).length() < 1e-6);
+    }
+
+    #[test]
+    fn eq5_span_parameter() {
+        let s = Span { y1: 10, y2: 30 };
+        assert_eq!(span_t(10, s), 0.0);
+        assert_eq!(span_t(30, s), 1.0);
+        assert_eq!(span_t(15, s), 0.25);
+        assert_eq!(span_t(7, Span { y1: 7, y2: 7 }), 0.5);
+    }
+
+    #[test]
+    fn eq6_normal_tilts_up_at_the_top() {
+        // Nc = +x: bottom (t = 0, s = 1) → (1, −1, 0)/√2; top → (1, 1, 0)/√2; middle → +x.
+        let h = 1.0 / 2f32.sqrt();
+        assert!((eq6_normal(Vec3::X, 0.0) - Vec3::new(h, -h, 0.0)).length() < 1e-6);
+        assert!((eq6_normal(Vec3::X, 1.0) - Vec3::new(h, h, 0.0)).length() < 1e-6);
+        assert!((eq6_normal(Vec3::X, 0.5) - Vec3::X).length() < 1e-6);
+    }
+
+    #[test]
+    fn eq7_colour_by_hand() {
+        // Albedo 0.5, ambient 0.1, one white light with l·N = 0.6: 0.5·(0.1 + 0.6) = 0.35.
+        let c = eq7_colour(Vec3::splat(0.5), 0.1, Vec3::splat(0.6));
+        assert!((c - Vec3::splat(0.35)).length() < 1e-6);
+    }
+
+    #[test]
+    fn cull_is_exact_on_the_eq6_normals() {
+        // A light vector below and behind: dark for every m in [−1, 1].
+        let nc = Vec3::X;
+        assert!(provably_dark(nc, Vec3::new(-1.0, 0.0, 0.0), Vec3::new(-1.0, -0.5, 0.0)));
+        // Straight overhead: lit at the top (N tilts up), so never culled.
+        assert!(!provably_dark(nc, Vec3::Y, Vec3::Y));
+        for i in 0..=20 {
+            let n = eq6_normal(nc, i as f32 / 20.0);
+            assert!(Vec3::new(-1.0, 0.0, 0.0).dot(n) <= 0.0);
+            assert!(Vec3::new(-1.0, -0.5, 0.0).dot(n) <= 0.0);
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! Shading stage: relights a sprite's (morphed) view for the scene's lights.
+//!
+//! Input: a view (albedo, optional normal and depth layers), the sprite's facing, the lights
+//! relative to the sprite. Output: linear colour per texel, through the `Shader` trait whose
+//! `column` hoists all per-column work out of the per-pixel `pixel`. The mode is chosen when a
+//! sprite's work is set up, never per pixel. The paper's model (eq. 1–7) is in `support` and
+//! `cylinder`; `basic` holds the comparison modes.
+
+pub mod basic;
+pub mod cylinder;
+pub mod support;
+
+pub use basic::{FlatShader, NormalMapShader, UnshadedShader};
+pub use cylinder::{CylinderShader, Facing};
+pub use support::{ShadeLight, SupportMaps};
+
+/// Shades the texels of one view, a column at a time.
+pub trait Shader: Sync {
+    /// Per-column state, reused between columns to avoid allocation.
+    type Column: Default + Send;
+    /// Prepares image column `c`: everything that does not depend on the row.
+    fn column(&self, c: usize, col: &mut Self::Column);
+    /// Linear RGB of the texel in row `r` (from the bottom) of the prepared column.
+    fn pixel(&self, col: &Self::Column, r: usize, albedo: [f32; 4]) -> [f32; 3];
+}
+
+/// Which layers of a sprite asset a mode needs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layers {
+    Albedo,
+    AlbedoNormalDepth,
+}
+
+/// A shading mode (SPEC §4, "Modes").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub enum Mode {
+    /// The albedo as it is.
+    Unshaded,
+    /// The conventional model the paper criticises: one normal for the whole sprite.
+    Flat,
+    /// The paper's cylindrical shading support, with the cull that never changes a pixel.
+    #[default]
+    Cylinder,
+    /// The paper's model with its sub-space test as printed.
+    CylinderLiteral,
+    /// Per-pixel normals and positions from the normal and depth layers: the upper bound.
+    NormalMap,
+}
+
+impl Mode {
+    /// Every mode, in the order `spritewalk modes` lists them.
+    pub const ALL: [Mode; 5] = [Mode::Unshaded, Mode::Flat, Mode::Cylinder, Mode::CylinderLiteral, Mode::NormalMap];
+
+    /// The name used in scene files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Unshaded => "unshaded",
+            Mode::Flat => "flat",
+            Mode::Cylinder => "cylinder",
+            Mode::CylinderLiteral => "cylinder-literal",
+            Mode::NormalMap => "normalmap",
+        }
+    }
+
+    /// The mode of a name, if any.
+    pub fn from_name(name: &str) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// All names, for error messages.
+    pub fn names() -> Vec<&'static str> {
+        Mode::ALL.iter().map(|m| m.name()).collect()
+    }
+
+    /// The layers the mode needs.
+    pub fn layers(self) -> Layers {
+        match self {
+            Mode::NormalMap => Layers::AlbedoNormalDepth,
+            _ => Layers::Albedo,
+        }
+    }
+
+    /// One line on what the mode does.
+    pub fn description(self) -> &'static str {
+        match self {
+            Mode::Unshaded => "the albedo as it is, no lighting",
+            Mode::Flat => "conventional billboard lighting: one normal (towards the viewer) and light vectors at the support's centre for the whole sprite",
+            Mode::Cylinder => "the paper's cylindrical shading support (eq. 1-7 as SPEC 4 reads them), lights culled only where they provably add nothing",
+            Mode::CylinderLiteral => "the paper's model with its sub-space test as printed (drops overhead lights, jumps when a light crosses the axis)",
+            Mode::NormalMap => "per-pixel normals from the normal layer and light vectors at each pixel's 3D point from the depth layer: the upper bound; falls back to cylinder without those layers",
+        }
+    }
+
+    /// Whether the mode uses the paper's support maps, and with the literal sub-space test.
+    pub fn support_maps(self) -> Option<bool> {
+        match self {
+            Mode::Cylinder => Some(false),
+            Mode::CylinderLiteral => Some(true),
+            _ => None,
+        }
+    }
+
+    /// The mode actually used for an asset: a mode whose layers the asset lacks falls back.
+    pub fn for_asset(self, asset: &crate::asset::SpriteAsset) -> Mode {
+        match self.layers() {
+            Layers::AlbedoNormalDepth if !(asset.has_normal && asset.has_depth) => Mode::Cylinder,
+            _ => self,
+        }
+    }
+
+    /// Whether every asset has the layers this mode needs.
+    pub fn layers_available(self, assets: &[std::sync::Arc<crate::asset::SpriteAsset>]) -> bool {
+        assets.iter().all(|a| self.for_asset(a) == self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for m in Mode::ALL {
+            assert_eq!(Mode::from_name(m.name()), Some(m));
+        }
+        assert_eq!(Mode::from_name("phong"), None);
+        assert_eq!(Mode::default(), Mode::Cylinder);
+    }
+}
+
+/// The shader of one sprite, chosen once when its work is set up.
+pub enum SpriteShader<'a> {
+    Unshaded(UnshadedShader),
+    Flat(FlatShader),
+    Cylinder(CylinderShader<'a>),
+    NormalMap(NormalMapShader<'a>),
+}
+
+/// Everything a sprite's shader is built from.
+pub struct ShaderInputs<'a> {
+    /// The mode already resolved for the asset (`Mode::for_asset`).
+    pub mode: Mode,
+    pub view: &'a crate::asset::View,
+    pub facing: Facing,
+    /// Scaled support radius and height, and the scale.
+    pub radius: f32,
+    pub height: f32,
+    pub scale: f32,
+    /// The object's own yaw (normal layers are in the object frame).
+    pub yaw: f32,
+    /// Lights relative to the support's base centre, and their colours.
+    pub lights: &'a [ShadeLight],
+    pub colors: &'a [glam::Vec3],
+    pub ambient: f32,
+    /// The support maps, for the modes that use them.
+    pub maps: Option<&'a SupportMaps>,
+}
+
+impl<'a> SpriteShader<'a> {
+    /// Builds the shader for a sprite; modes whose data is missing fall back to `cylinder`
+    /// (with maps) or `flat` (without).
+    pub fn new(i: ShaderInputs<'a>) -> SpriteShader<'a> {
+        let flat = || SpriteShader::Flat(FlatShader::new(&i.facing, i.height, i.lights, i.ambient));
+        match i.mode {
+            Mode::Unshaded => SpriteShader::Unshaded(UnshadedShader),
+            Mode::Flat => flat(),
+            Mode::Cylinder | Mode::CylinderLiteral => match i.maps {
+                Some(maps) => SpriteShader::Cylinder(CylinderShader {
+                    maps,
+                    facing: i.facing,
+                    width: i.view.width,
+                    spans: &i.view.spans,
+                    colors: i.colors,
+                    ambient: i.ambient,
+                }),
+                None => flat(),
+            },
+            Mode::NormalMap => match (&i.view.normal, &i.view.depth) {
+                (Some(n), Some(d)) => SpriteShader::NormalMap(NormalMapShader {
+                    view: i.view,
+                    normals: n,
+                    depths: d,
+                    facing: i.facing,
+                    yaw: i.yaw,
+                    radius: i.radius,
+                    height: i.height,
+                    scale: i.scale,
+                    lights: i.lights,
+                    ambient: i.ambient,
+                }),
+                _ => flat(),
+            },
+        }
+    }
+}
+
+/// Shades a whole view into a linear image (top row first, straight alpha): the image the
+/// model produces before compositing (`spritewalk shade`).
+pub fn shade_view(shader: &SpriteShader, view: &crate::asset::View) -> crate::color::LinearImage {
+    match shader {
+        SpriteShader::Unshaded(s) => shade_all(s, view),
+        SpriteShader::Flat(s) => shade_all(s, view),
+        SpriteShader::Cylinder(s) => shade_all(s, view),
+        SpriteShader::NormalMap(s) => shade_all(s, view),
+    }
+}
+
+fn shade_all<S: Shader>(shader: &S, view: &crate::asset::View) -> crate::color::LinearImage {
+    let mut out = crate::color::LinearImage::new(view.width, view.height);
+    let mut col = S::Column::default();
+    for c in 0..view.width {
+        let Some(span) = view.spans[c] else { continue };
+        shader.column(c, &mut col);
+        for r in span.y1 as usize..=span.y2 as usize {
+            let a = view.albedo[view.idx(c, r)];
+            if a[3] > 0.0 {
+                let rgb = shader.pixel(&col, r, a);
+                out.set(c, view.height - 1 - r, [rgb[0], rgb[1], rgb[2], a[3]]);
+            }
+        }
+    }
+    out
+}

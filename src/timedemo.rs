@@ -1,0 +1,148 @@
+//! Timedemo: renders a camera path headless, every frame drawn anew, and reports ms/frame.
+//!
+//! Input: a scene, a path (`sway`: the scene camera moved sideways by 0.25·sin(2π·i/60) m;
+//! `orbit`: a circle around the scene's centre), a frame count and render options. Output:
+//! min, median, p95 and max milliseconds per frame and fps, as text or one JSON object.
+
+use crate::camera::Camera;
+use crate::frame::{RenderOptions, Renderer};
+use crate::scene::Scene;
+use std::time::Instant;
+
+/// A camera path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Path {
+    Sway,
+    Orbit,
+}
+
+/// Timing of a run, milliseconds per frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timing {
+    pub frames: usize,
+    pub min_ms: f64,
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    pub max_ms: f64,
+    pub fps: f64,
+    /// Sprites drawn and culled in the last frame.
+    pub drawn: usize,
+    pub culled: usize,
+}
+
+impl Timing {
+    /// Summarises per-frame times.
+    pub fn from_times(mut ms: Vec<f64>, drawn: usize, culled: usize) -> Timing {
+        ms.sort_by(f64::total_cmp);
+        let n = ms.len().max(1);
+        let at = |q: f64| ms.get(((n - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0);
+        let median = at(0.5);
+        Timing {
+            frames: ms.len(),
+            min_ms: at(0.0),
+            median_ms: median,
+            p95_ms: at(0.95),
+            max_ms: at(1.0),
+            fps: if median > 0.0 { 1000.0 / median } else { 0.0 },
+            drawn,
+            culled,
+        }
+    }
+
+    /// One JSON object.
+    pub fn to_json(&self) -> String {
+        format!(
+            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"culled\": {}}}",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.culled
+        )
+    }
+
+    /// Human-readable summary.
+    pub fn to_text(&self) -> String {
+        format!(
+            "{} frames: min {:.2} ms, median {:.2} ms, p95 {:.2} ms, max {:.2} ms — {:.1} fps (sprites drawn {}, culled {})",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.culled
+        )
+    }
+}
+
+/// The camera of frame `i` along `path`.
+pub fn camera_at(scene: &Scene, path: Path, i: usize) -> Camera {
+    let mut cam = Camera::from_start(&scene.camera);
+    match path {
+        Path::Sway => {
+            let off = 0.25 * (std::f64::consts::TAU * i as f64 / 60.0).sin();
+            cam.position += cam.right() * off;
+        }
+        Path::Orbit => {
+            let centre = scene_centre(scene);
+            let r = (cam.position - centre).length().max(1.0);
+            let a0 = (cam.position.x - centre.x).atan2(cam.position.y - centre.y);
+            let a = a0 + std::f64::consts::TAU * i as f64 / 240.0;
+            cam.position = centre + glam::DVec2::new(a.sin(), a.cos()) * r;
+            // Look at the centre: forward = (−sin yaw, −cos yaw) = (centre − position)/r.
+            cam.yaw = a;
+        }
+    }
+    cam
+}
+
+/// The centre of the scene's sprites (the origin without sprites).
+pub fn scene_centre(scene: &Scene) -> glam::DVec2 {
+    if scene.sprites.is_empty() {
+        return glam::DVec2::ZERO;
+    }
+    let sum: glam::DVec2 = scene.sprites.iter().map(|s| s.position).sum();
+    sum / scene.sprites.len() as f64
+}
+
+/// Renders `frames` frames along `path` and times each. `progress` is called after each frame.
+pub fn run(
+    scene: &Scene,
+    path: Path,
+    frames: usize,
+    options: RenderOptions,
+    size: (u32, u32),
+    mut progress: impl FnMut(usize),
+) -> Timing {
+    let mut r = Renderer::new(scene);
+    r.options = options;
+    let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
+    // One warm-up frame: builds the shading maps and touches the textures.
+    r.render_into(scene, &camera_at(scene, path, 0), &mut pm);
+    let mut times = Vec::with_capacity(frames);
+    for i in 0..frames {
+        let cam = camera_at(scene, path, i);
+        let t = Instant::now();
+        r.render_into(scene, &cam, &mut pm);
+        times.push(t.elapsed().as_secs_f64() * 1000.0);
+        progress(i);
+    }
+    Timing::from_times(times, r.stats.drawn, r.stats.culled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timing_quantiles() {
+        let t = Timing::from_times((1..=100).map(|i| i as f64).collect(), 0, 0);
+        assert_eq!((t.min_ms, t.max_ms), (1.0, 100.0));
+        assert_eq!(t.median_ms, 51.0);
+        assert_eq!(t.p95_ms, 95.0);
+        assert!(t.to_json().contains("\"median_ms\": 51.000"));
+    }
+
+    #[test]
+    fn orbit_looks_at_the_centre() {
+        let scene = Scene::empty(8, 8);
+        let mut s = scene.clone();
+        s.camera.position = glam::DVec2::new(0.0, 10.0);
+        for i in [0, 30, 100] {
+            let c = camera_at(&s, Path::Orbit, i);
+            let to_centre = (glam::DVec2::ZERO - c.position).normalize();
+            assert!((c.forward() - to_centre).length() < 1e-9);
+        }
+    }
+}
