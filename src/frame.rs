@@ -75,6 +75,8 @@ struct Visible {
     id: usize,
     billboard: Billboard,
     level: usize,
+    /// Height on screen, pixels.
+    screen_height: f64,
     /// Viewing yaw in the object frame.
     phi: f64,
     mode: Mode,
@@ -111,7 +113,7 @@ impl Renderer {
         let visible = self.prepare(scene, &proj);
         let views: Vec<Cow<View>> = visible
             .par_iter()
-            .map(|v| crate::morph::select(&scene.assets[scene.sprites[v.id].asset], v.phi, v.level, self.options.morph))
+            .map(|v| crate::morph::select(&scene.assets[scene.sprites[v.id].asset], v.phi, v.level, v.screen_height, self.options.morph))
             .collect();
         let states = &self.states;
         let shaders: Vec<SpriteShader> =
@@ -201,7 +203,8 @@ fn prepare_sprite(
     let billboard =
         Billboard::new(proj, s.position, asset.radius as f64 * s.scale, asset.height as f64 * s.scale, opts.cull)?;
     let levels = asset.views[0].len();
-    let level = if opts.mips { mip_level(asset.size().1, billboard.screen_height(proj), levels) } else { 0 };
+    let screen_height = billboard.screen_height(proj);
+    let level = if opts.mips { mip_level(asset.size().1, screen_height, levels) } else { 0 };
     let mode = opts.mode.unwrap_or(scene.shading.mode).for_asset(asset);
     let lights = relative_lights(scene, s.position);
     let colors = lights.iter().map(|l| l.color).collect();
@@ -220,7 +223,7 @@ fn prepare_sprite(
         built = maps.as_mut().map_or(0, |mp| mp.update(&lights));
     }
     let phi = billboard.yaw - s.yaw;
-    Some(Visible { id, billboard, level, phi, mode, lights, colors, built })
+    Some(Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built })
 }
 
 /// The mip level whose height is the smallest at least the sprite's screen height.
@@ -339,7 +342,7 @@ pub fn shade_sprite(
     mode: Mode,
     morph: bool,
 ) -> crate::color::LinearImage {
-    let view = crate::morph::select(asset, yaw, 0, morph);
+    let view = crate::morph::select(asset, yaw, 0, f64::INFINITY, morph);
     let mode = mode.for_asset(asset);
     let maps = mode.support_maps().map(|literal| {
         let m = crate::shade::support::rim_components(asset.map_resolution);

@@ -38,10 +38,11 @@ impl Between {
     }
 }
 
-/// The view of `asset` to shade at object-frame yaw `phi`, mip level `level`.
+/// The view of `asset` to shade at object-frame yaw `phi`, mip level `level`, for a sprite
+/// `screen_height` pixels tall on screen (`f64::INFINITY` when not on a screen).
 ///
 /// For now the nearest reference view; morphing replaces this for in-between yaws.
-pub fn select(asset: &SpriteAsset, phi: f64, level: usize, _morph: bool) -> Cow<'_, View> {
+pub fn select(asset: &SpriteAsset, phi: f64, level: usize, _screen_height: f64, _morph: bool) -> Cow<'_, View> {
     let b = Between::of(phi, asset.view_count());
     let chain = &asset.views[b.nearest()];
     Cow::Borrowed(&chain[level.min(chain.len() - 1)])
