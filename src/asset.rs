@@ -243,21 +243,8 @@ impl SpriteAsset {
         let mut loaded = Vec::with_capacity(k);
         let mut texels = 0u64;
         for view in 0..k {
-            let v = load_view(dir, &f, view, depth_range, &mut texels)?;
-            if let Some(first) = loaded.first() {
-                let first: &View = first;
-                if (first.width, first.height) != (v.width, v.height) {
-                    let p = dir.join(expand(&f.albedo, view).map_err(&bad)?);
-                    return Err(Error::image(
-                        &p,
-                        format!(
-                            "is {}x{}, but view 0 is {}x{}: all views must have the same size",
-                            v.width, v.height, first.width, first.height
-                        ),
-                    ));
-                }
-            }
-            loaded.push(v);
+            let expect = loaded.first().map(|v: &View| (v.width, v.height));
+            loaded.push(load_view(dir, &f, view, depth_range, expect, &mut texels)?);
         }
         let (w, _) = (loaded[0].width, loaded[0].height);
         let map_resolution = match f.map_resolution {
@@ -312,12 +299,25 @@ pub fn expand(pattern: &str, k: usize) -> std::result::Result<String, String> {
     Ok(format!("{}{}{}", &pattern[..open], num, &pattern[close + 1..]))
 }
 
-fn load_view(dir: &Path, f: &SpriteFile, k: usize, range: [f64; 2], texels: &mut u64) -> Result<View> {
+fn load_view(
+    dir: &Path,
+    f: &SpriteFile,
+    k: usize,
+    range: [f64; 2],
+    expect: Option<(usize, usize)>,
+    texels: &mut u64,
+) -> Result<View> {
     let toml_path = dir.join("sprite.toml");
     let name = |p: &str| expand(p, k).map(|n| dir.join(n)).map_err(|m| Error::invalid(&toml_path, m));
     let albedo_path = name(&f.albedo)?;
     let img = decode_png(&albedo_path)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
+    if let Some((ew, eh)) = expect.filter(|&e| e != (w, h)) {
+        return Err(Error::image(
+            &albedo_path,
+            format!("is {w}x{h}, but view 0 is {ew}x{eh}: all views must have the same size"),
+        ));
+    }
     *texels += (w * h) as u64;
     if *texels > MAX_TEXELS {
         return Err(Error::image(

@@ -230,7 +230,13 @@ pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
 pub fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T> {
     toml::from_str(text).map_err(|e| {
         let (line, column) = e.span().map_or((1, 1), |s| line_col(text, s.start));
-        Error::Parse { path: path.to_path_buf(), line, column, message: e.message().trim().to_string() }
+        // Quote the offending line: toml's messages name the type, not the key.
+        let src = text.lines().nth(line - 1).unwrap_or("").trim();
+        let message = match src.len() {
+            1..=80 => format!("{} (in `{src}`)", e.message().trim()),
+            _ => e.message().trim().to_string(),
+        };
+        Error::Parse { path: path.to_path_buf(), line, column, message }
     })
 }
 

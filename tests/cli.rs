@@ -1,0 +1,277 @@
+//! The binary as a user runs it: subcommands, exit codes, and every kind of bad input giving
+//! status 2 with a message naming the file, the line and what was expected — never a panic.
+
+mod common;
+use common::*;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_spritewalk")).args(args).output().expect("runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Runs `render` on a scene text and expects exit status 2 with all of `needles` in stderr.
+fn bad_scene(name: &str, text: &str, needles: &[&str]) {
+    let dir = temp_dir(name);
+    write_sprite(&dir.join("sprite"), 8, 16, 2, false);
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    let o = run(&["render", p.to_str().unwrap(), "--out", dir.join("o.png").to_str().unwrap()]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+    assert!(!e.contains("panicked"), "{name}: {e}");
+    for n in needles {
+        assert!(e.contains(n), "{name}: expected `{n}` in: {e}");
+    }
+}
+
+const CAMERA: &str = "[camera]\nposition = [0.0, 5.0]\n";
+
+#[test]
+fn malformed_toml_names_line_and_column() {
+    bad_scene("malformed", &format!("{CAMERA}[output]\nwidth = 64\nheight = = 3\n"), &["scene.toml:5:"]);
+}
+
+#[test]
+fn unknown_key_is_named() {
+    bad_scene(
+        "unknown",
+        &format!("{CAMERA}[output]\nwidth = 64\nheight = 48\ncolour = 3\n"),
+        &["scene.toml:6:", "colour"],
+    );
+}
+
+#[test]
+fn wrong_type_is_named() {
+    bad_scene("wrongtype", "[camera]\nposition = \"here\"\n", &["scene.toml:2:", "position"]);
+}
+
+#[test]
+fn missing_camera_table() {
+    bad_scene("nocamera", "[output]\nwidth = 64\nheight = 48\n", &["scene.toml", "camera"]);
+}
+
+#[test]
+fn nan_and_infinity_are_refused() {
+    bad_scene("nan", "[camera]\nposition = [nan, 5.0]\n", &["scene.toml:1", "finite"]);
+    bad_scene(
+        "inf",
+        &format!("{CAMERA}[[light]]\nposition = [1.0, inf, 0.0]\nintensity = 1.0\n"),
+        &["scene.toml:3", "[[light]] #1", "finite"],
+    );
+}
+
+#[test]
+fn out_of_range_numbers() {
+    bad_scene("fov", "[camera]\nposition = [0.0, 5.0]\nhfov_deg = 0.0\n", &["scene.toml:1", "hfov_deg"]);
+    bad_scene(
+        "scale",
+        &format!("{CAMERA}[[sprite]]\nasset = \"sprite\"\nposition = [0.0, 0.0]\nscale = -1.0\n"),
+        &["scene.toml:3", "[[sprite]] #1", "scale"],
+    );
+    bad_scene("mode", &format!("{CAMERA}[shading]\nmode = \"phong\"\n"), &["scene.toml:3", "phong", "cylinder"]);
+}
+
+#[test]
+fn missing_files_are_named() {
+    bad_scene("noasset", &format!("{CAMERA}[[sprite]]\nasset = \"nothere\"\nposition = [0.0, 0.0]\n"), &["nothere"]);
+    bad_scene("nopano", &format!("{CAMERA}[panorama]\nimage = \"sky.png\"\n"), &["sky.png"]);
+    let o = run(&["render", "/nonexistent/scene.toml", "--out", "/tmp/x.png"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/scene.toml"));
+}
+
+#[test]
+fn grove_count_past_the_bound() {
+    bad_scene(
+        "grove",
+        &format!("{CAMERA}[[grove]]\nasset = \"sprite\"\ncount = 1000000000\narea = [0.0, 0.0, 1.0, 1.0]\n"),
+        &["scene.toml:3", "[[grove]] #1", "count"],
+    );
+}
+
+/// Renders a scene using a sprite folder that `spoil` has damaged; expects status 2 and
+/// all of `needles`.
+fn bad_sprite(name: &str, spoil: impl FnOnce(&Path), needles: &[&str]) {
+    let dir = temp_dir(name);
+    write_sprite(&dir.join("sprite"), 8, 16, 3, true);
+    spoil(&dir.join("sprite"));
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, format!("{CAMERA}[[sprite]]\nasset = \"sprite\"\nposition = [0.0, 0.0]\n")).unwrap();
+    let o = run(&["render", p.to_str().unwrap(), "--out", dir.join("o.png").to_str().unwrap()]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+    assert!(!e.contains("panicked"), "{name}: {e}");
+    for n in needles {
+        assert!(e.contains(n), "{name}: expected `{n}` in: {e}");
+    }
+}
+
+fn edit_toml(dir: &Path, from: &str, to: &str) {
+    let p = dir.join("sprite.toml");
+    let t = std::fs::read_to_string(&p).unwrap();
+    assert!(t.contains(from));
+    std::fs::write(&p, t.replace(from, to)).unwrap();
+}
+
+#[test]
+fn sprite_asset_errors() {
+    bad_sprite(
+        "notpng",
+        |d| std::fs::write(d.join("albedo_01.png"), b"GIF89a not a png").unwrap(),
+        &["albedo_01.png", "PNG"],
+    );
+    bad_sprite(
+        "sizes",
+        |d| image::RgbaImage::new(9, 16).save(d.join("albedo_02.png")).unwrap(),
+        &["albedo_02.png", "9x16", "same size"],
+    );
+    bad_sprite("radius", |d| edit_toml(d, "radius = 0.5", "radius = 0.0"), &["sprite.toml", "radius"]);
+    bad_sprite("height", |d| edit_toml(d, "height = 2.0", "height = -2.0"), &["sprite.toml", "height"]);
+    bad_sprite("views0", |d| edit_toml(d, "views = 3", "views = 0"), &["sprite.toml", "views"]);
+    bad_sprite("views_million", |d| edit_toml(d, "views = 3", "views = 1000000"), &["sprite.toml", "views"]);
+    bad_sprite("nanradius", |d| edit_toml(d, "radius = 0.5", "radius = nan"), &["sprite.toml", "radius"]);
+    bad_sprite("badtoml", |d| edit_toml(d, "views = 3", "views = [3"), &["sprite.toml:4:"]);
+    bad_sprite("unknownkey", |d| edit_toml(d, "views = 3", "views = 3\nshine = 1"), &["sprite.toml:4:", "shine"]);
+    bad_sprite("missingview", |d| std::fs::remove_file(d.join("albedo_02.png")).unwrap(), &["albedo_02.png"]);
+    bad_sprite(
+        "normal_size",
+        |d| image::RgbaImage::new(4, 4).save(d.join("normal_00.png")).unwrap(),
+        &["normal_00.png", "4x4"],
+    );
+}
+
+#[test]
+fn huge_png_header_is_refused_before_allocating() {
+    bad_sprite(
+        "hugepng",
+        |d| {
+            // A valid PNG signature and IHDR claiming 100000×100000, and nothing else.
+            let mut b = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+            let mut ihdr = b"IHDR".to_vec();
+            ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+            ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+            ihdr.extend_from_slice(&[8, 6, 0, 0, 0]);
+            b.extend_from_slice(&13u32.to_be_bytes());
+            b.extend_from_slice(&ihdr);
+            b.extend_from_slice(&crc32(&ihdr).to_be_bytes());
+            std::fs::write(d.join("albedo_00.png"), b).unwrap();
+        },
+        &["albedo_00.png"],
+    );
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+#[test]
+fn bad_arguments_exit_2() {
+    let dir = temp_dir("args");
+    let scene = write_scene(&dir, "");
+    let s = scene.to_str().unwrap();
+    for args in [
+        vec!["render", s, "--out", "/tmp/o.png", "--camera", "1,2"],
+        vec!["render", s, "--out", "/tmp/o.png", "--size", "0x5"],
+        vec!["render", s, "--out", "/tmp/o.png", "--mode", "phong"],
+        vec!["timedemo", s, "--frames", "0"],
+        vec!["bake", "teapot", "--out", "/tmp/teapot"],
+        vec!["nosuchcommand"],
+    ] {
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(!stderr(&o).contains("panicked"));
+    }
+}
+
+#[test]
+fn render_writes_a_png_of_the_requested_size() {
+    let dir = temp_dir("render");
+    let scene = write_scene(&dir, "");
+    let out = dir.join("frame.png");
+    let o = run(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--size",
+        "80x40",
+        "--camera",
+        "0.5,6,10",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::open(&out).unwrap();
+    assert_eq!((img.width(), img.height()), (80, 40));
+}
+
+#[test]
+fn timedemo_prints_json() {
+    let dir = temp_dir("timedemo");
+    let scene = write_scene(&dir, "");
+    let o = run(&["timedemo", scene.to_str().unwrap(), "--frames", "5", "--json", "--path", "orbit"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    for key in ["\"frames\": 5", "min_ms", "median_ms", "p95_ms", "max_ms", "fps"] {
+        assert!(out.contains(key), "{out}");
+    }
+}
+
+#[test]
+fn shade_writes_the_asset_resolution() {
+    let dir = temp_dir("shade");
+    write_sprite(&dir.join("sprite"), 24, 48, 8, true);
+    for mode in ["unshaded", "flat", "cylinder", "cylinder-literal", "normalmap"] {
+        let out = dir.join(format!("{mode}.png"));
+        let o = run(&[
+            "shade",
+            dir.join("sprite").to_str().unwrap(),
+            "--yaw",
+            "-30",
+            "--light",
+            "3,2,1,0.9",
+            "--light",
+            "-2,3,1,0.4,1,0.5,0.5",
+            "--mode",
+            mode,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{mode}: {}", stderr(&o));
+        let img = image::open(&out).unwrap().to_rgba8();
+        assert_eq!((img.width(), img.height()), (24, 48));
+        // Straight alpha: the transparent margin stays transparent.
+        assert_eq!(img.get_pixel(0, 0)[3], 0);
+    }
+}
+
+#[test]
+fn modes_lists_every_mode_with_its_layers() {
+    let o = run(&["modes"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for m in ["unshaded", "flat", "cylinder", "cylinder-literal", "normalmap"] {
+        assert!(out.lines().any(|l| l.starts_with(m)), "{out}");
+    }
+    assert!(out.contains("albedo+normal+depth"));
+}
+
+#[test]
+fn help_explains_the_commands() {
+    let o = run(&["--help"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for c in ["walk", "render", "timedemo", "shade", "bake", "tradeoff", "modes", "Esc"] {
+        assert!(out.contains(c), "{out}");
+    }
+}
