@@ -11,18 +11,10 @@ use std::path::{Path, PathBuf};
 pub enum Error {
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     /// A TOML file is malformed, has an unknown key or a wrong type.
     #[error("{}:{line}:{column}: {message}", path.display())]
-    Parse {
-        path: PathBuf,
-        line: usize,
-        column: usize,
-        message: String,
-    },
+    Parse { path: PathBuf, line: usize, column: usize, message: String },
     /// A value parsed but is out of its allowed range (a NaN, a non-positive radius, ...).
     #[error("{}{}: {message}", path.display(), location(*line))]
     Invalid {
@@ -58,27 +50,17 @@ impl Error {
 
     /// An `Io` error for `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.to_path_buf(),
-            source,
-        }
+        Error::Io { path: path.to_path_buf(), source }
     }
 
     /// An `Invalid` error for `path` without a line.
     pub fn invalid(path: &Path, message: impl Into<String>) -> Self {
-        Error::Invalid {
-            path: path.to_path_buf(),
-            line: None,
-            message: message.into(),
-        }
+        Error::Invalid { path: path.to_path_buf(), line: None, message: message.into() }
     }
 
     /// An `Image` error for `path`.
     pub fn image(path: &Path, message: impl Into<String>) -> Self {
-        Error::Image {
-            path: path.to_path_buf(),
-            message: message.into(),
-        }
+        Error::Image { path: path.to_path_buf(), message: message.into() }
     }
 }
 

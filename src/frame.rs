@@ -113,7 +113,15 @@ impl Renderer {
         let visible = self.prepare(scene, &proj);
         let views: Vec<Cow<View>> = visible
             .par_iter()
-            .map(|v| crate::morph::select(&scene.assets[scene.sprites[v.id].asset], v.phi, v.level, v.screen_height, self.options.morph))
+            .map(|v| {
+                crate::morph::select(
+                    &scene.assets[scene.sprites[v.id].asset],
+                    v.phi,
+                    v.level,
+                    v.screen_height,
+                    self.options.morph,
+                )
+            })
             .collect();
         let states = &self.states;
         let shaders: Vec<SpriteShader> =
