@@ -100,17 +100,26 @@ impl TiledTexture {
         TiledTexture { levels, tile }
     }
 
-    /// Bilinear sample of level `level` at texture coordinates (u, v) in tiles (wrapping).
+    /// Sample of level `level` at texture coordinates (u, v) in tiles (wrapping): bilinear
+    /// on level 0 (the only level that is ever magnified), nearest on the coarser levels,
+    /// which the per-row level choice keeps minified. No divisions, no libm calls.
     #[inline]
     fn sample(&self, level: usize, u: f32, v: f32) -> [f32; 3] {
         let l = &self.levels[level.min(self.levels.len() - 1)];
-        let x = u * l.w as f32 - 0.5;
-        let y = v * l.h as f32 - 0.5;
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let wrap = |i: f32, n: usize| (i as i64).rem_euclid(n as i64) as usize;
-        let (xa, xb) = (wrap(x0, l.w), wrap(x0 + 1.0, l.w));
-        let (ya, yb) = (wrap(y0, l.h), wrap(y0 + 1.0, l.h));
+        let (fu, fv) = (u - u.floor(), v - v.floor());
+        if level > 0 {
+            let x = ((fu * l.w as f32) as usize).min(l.w - 1);
+            let y = ((fv * l.h as f32) as usize).min(l.h - 1);
+            return l.texels[y * l.w + x];
+        }
+        let (x, y) = (fu * l.w as f32 + 0.5, fv * l.h as f32 + 0.5);
+        // x, y ≥ 0.5: truncation is floor. Texel i's centre is at i + ½, so the left neighbour
+        // of x is ⌊x − ½⌋ = ⌊x + ½⌋ − 1, wrapping at 0.
+        let (xi, yi) = (x as usize, y as usize);
+        let (fx, fy) = (x - xi as f32, y - yi as f32);
+        let wrap = |i: usize, n: usize| if i == 0 { n - 1 } else { (i - 1).min(n - 1) };
+        let (xa, ya) = (wrap(xi, l.w), wrap(yi, l.h));
+        let (xb, yb) = (if xa + 1 == l.w { 0 } else { xa + 1 }, if ya + 1 == l.h { 0 } else { ya + 1 });
         let t = |xi: usize, yi: usize| l.texels[yi * l.w + xi];
         let (a, b, c, d) = (t(xa, ya), t(xb, ya), t(xa, yb), t(xb, yb));
         std::array::from_fn(|k| {
@@ -153,6 +162,8 @@ pub struct Background<'a> {
     row_level: Vec<u8>,
     /// Eye position modulo the tile, in tiles (keeps precision at huge coordinates).
     eye_uv: [f32; 2],
+    /// First row that sees the ground (rows above see the sky).
+    horizon_row: usize,
 }
 
 impl<'a> Background<'a> {
@@ -179,43 +190,68 @@ impl<'a> Background<'a> {
             row_level.push(if lvl.is_finite() { lvl.min(30.0) as u8 } else { 30 });
         }
         let eye_uv = [(proj.eye.x.rem_euclid(tile) / tile) as f32, (proj.eye.z.rem_euclid(tile) / tile) as f32];
-        Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv }
+        let horizon_row = row_depth.iter().position(|z| z.is_finite()).unwrap_or(row_depth.len());
+        Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv, horizon_row }
     }
 
     /// Composites the background under the column `col` of `accum` (top row first,
     /// premultiplied sRGB-encoded RGBA).
     pub fn fill_column(&self, col: u32, accum: &mut [[f32; 4]]) {
-        let slope = self.proj.column_slope(col);
-        let dir = self.proj.column_dir(col);
-        let horiz = (1.0 + slope * slope).sqrt();
-        let pano = self.panorama.map(|p| PanoColumn::new(p, &self.proj, dir, horiz));
-        let tile = self.ground.map_or(1.0, |g| g.tile) as f64;
-        let (du, dv) = ((dir.x / tile) as f32, (dir.y / tile) as f32);
-        for (row, px) in accum.iter_mut().enumerate() {
-            if px[3] >= OPAQUE {
-                continue;
-            }
-            let z = self.row_depth[row];
-            let c = if z.is_finite() {
-                self.ground_at(row, z, du, dv)
-            } else {
-                match &pano {
-                    Some(p) => p.at(row as u32),
-                    None => sky(self.proj.row_slope(row as u32) / horiz),
+        self.fill_strip(col, accum.len(), accum);
+    }
+
+    /// Composites the background under a strip of columns starting at `x0`, stored
+    /// column-major with `h` rows each. Rows are the outer loop so that neighbouring pixels
+    /// of a row, which sample neighbouring texels, are done together (the ground texture is
+    /// larger than the cache; walking it down a column misses on every row).
+    pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]]) {
+        let n = strip.len() / h.max(1);
+        let split = self.horizon_row.min(h);
+        let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
+        for row in 0..split {
+            for (i, (pano, _, horiz)) in cols.iter().enumerate() {
+                let p = &mut strip[i * h + row];
+                if p[3] < OPAQUE {
+                    let c = match self.panorama {
+                        Some(_) => pano.at(row),
+                        None => sky(self.proj.row_slope(row as u32) / horiz),
+                    };
+                    under(p, c);
                 }
-            };
-            let w = 1.0 - px[3];
-            *px = [px[0] + w * c[0], px[1] + w * c[1], px[2] + w * c[2], 1.0];
+            }
+        }
+        for row in split..h {
+            let (z, level) = (self.row_depth[row], self.row_level[row] as usize);
+            for (i, (_, d, _)) in cols.iter().enumerate() {
+                let p = &mut strip[i * h + row];
+                if p[3] < OPAQUE {
+                    let c = match self.ground {
+                        Some(g) => g.sample(level, self.eye_uv[0] + z * d[0], self.eye_uv[1] + z * d[1]),
+                        None => self.ground_color,
+                    };
+                    under(p, c);
+                }
+            }
         }
     }
 
-    #[inline]
-    fn ground_at(&self, row: usize, z: f32, du: f32, dv: f32) -> [f32; 3] {
-        match self.ground {
-            Some(g) => g.sample(self.row_level[row] as usize, self.eye_uv[0] + z * du, self.eye_uv[1] + z * dv),
-            None => self.ground_color,
-        }
+    /// What a column needs: its panorama column, its ground direction in tiles per unit depth,
+    /// and its horizontal length factor.
+    fn column_setup(&self, col: u32) -> (PanoColumn<'a>, [f32; 2], f64) {
+        let slope = self.proj.column_slope(col);
+        let dir = self.proj.column_dir(col);
+        let horiz = (1.0 + slope * slope).sqrt();
+        let pano = PanoColumn::new(self.panorama, &self.proj, dir, horiz);
+        let tile = self.ground.map_or(1.0, |g| g.tile as f64);
+        (pano, [(dir.x / tile) as f32, (dir.y / tile) as f32], horiz)
     }
+}
+
+/// Composites colour `c` (opaque) under pixel `p`.
+#[inline]
+fn under(p: &mut [f32; 4], c: [f32; 3]) {
+    let w = 1.0 - p[3];
+    *p = [p[0] + w * c[0], p[1] + w * c[1], p[2] + w * c[2], 1.0];
 }
 
 /// Sky gradient for scenes without a panorama, by height per unit distance `k`.
@@ -227,41 +263,47 @@ fn sky(k: f64) -> [f32; 3] {
 
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
 struct PanoColumn<'a> {
-    pano: &'a Panorama,
+    pano: Option<&'a Panorama>,
     c0: usize,
     c1: usize,
     fu: f32,
-    /// Row fraction v at row 0 and its step per row.
-    v0: f64,
-    dv: f64,
+    /// Texel row coordinate (minus ½) at screen row 0, and its step per screen row.
+    y0: f32,
+    dy: f32,
 }
 
 impl<'a> PanoColumn<'a> {
-    fn new(pano: &'a Panorama, proj: &Projection, dir: glam::DVec2, horiz: f64) -> Self {
+    fn new(pano: Option<&'a Panorama>, proj: &Projection, dir: glam::DVec2, horiz: f64) -> Self {
+        let Some(pano) = pano else {
+            return PanoColumn { pano: None, c0: 0, c1: 0, fu: 0.0, y0: 0.0, dy: 0.0 };
+        };
         let yaw = (-dir.x).atan2(-dir.y);
         let x = Panorama::u_of_yaw(yaw) * pano.width as f64 - 0.5;
         let x0 = x.floor();
         let c0 = (x0 as i64).rem_euclid(pano.width as i64) as usize;
         let c1 = (c0 + 1) % pano.width;
+        let h = pano.height as f64;
         let v0 = pano.v_of_slope(proj.row_slope(0) / horiz);
         let v1 = pano.v_of_slope(proj.row_slope(1) / horiz);
-        PanoColumn { pano, c0, c1, fu: (x - x0) as f32, v0, dv: v1 - v0 }
+        PanoColumn { pano: Some(pano), c0, c1, fu: (x - x0) as f32, y0: (v0 * h - 0.5) as f32, dy: ((v1 - v0) * h) as f32 }
     }
 
     #[inline]
-    fn at(&self, row: u32) -> [f32; 3] {
-        let h = self.pano.height;
-        let y = ((self.v0 + self.dv * row as f64) * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
-        let y0 = y.floor() as usize;
+    fn at(&self, row: usize) -> [f32; 3] {
+        let Some(pano) = self.pano else { return [0.0; 3] };
+        let h = pano.height;
+        let y = (self.y0 + self.dy * row as f32).clamp(0.0, (h - 1) as f32);
+        // y ≥ 0: truncation is floor.
+        let y0 = y as usize;
         let y1 = (y0 + 1).min(h - 1);
-        let fy = (y - y0 as f64) as f32;
-        let t = &self.pano.texels;
+        let fy = y - y0 as f32;
+        let t = &pano.texels;
         let (a, b) = (t[self.c0 * h + y0], t[self.c1 * h + y0]);
         let (c, d) = (t[self.c0 * h + y1], t[self.c1 * h + y1]);
         std::array::from_fn(|k| {
             let top = a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu;
             let bot = c[k] as f32 + (d[k] as f32 - c[k] as f32) * self.fu;
-            (top + (bot - top) * fy) / 255.0
+            (top + (bot - top) * fy) * (1.0 / 255.0)
         })
     }
 }

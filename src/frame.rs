@@ -114,13 +114,16 @@ impl Renderer {
         let views: Vec<Cow<View>> = visible
             .par_iter()
             .map(|v| {
-                crate::morph::select(
-                    &scene.assets[scene.sprites[v.id].asset],
-                    v.phi,
-                    v.level,
-                    v.screen_height,
-                    self.options.morph,
-                )
+                // The asset whose layers the mode shades (derived ones for the image-only modes).
+                let s = &scene.sprites[v.id];
+                let asset = scene.assets[s.asset].for_mode(v.mode);
+                let view = crate::morph::select(asset, v.phi, v.level, v.screen_height, self.options.morph);
+                let pose = crate::derive::Pose {
+                    facing_yaw: v.billboard.yaw as f32,
+                    yaw: s.yaw as f32,
+                    scale: s.scale as f32,
+                };
+                crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
             })
             .collect();
         let states = &self.states;
@@ -130,17 +133,18 @@ impl Renderer {
             visible.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
         let (w, h) = (proj.width as usize, proj.height as usize);
         let mut accum = std::mem::take(&mut self.accum);
-        accum.clear();
         accum.resize(w * h, [0.0; 4]);
         let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let occlusion = self.options.occlusion;
-        accum.par_chunks_mut(STRIP * h).enumerate().for_each(|(s, strip)| {
+        let rows = strip_rows(out.data_mut(), w);
+        accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
+            // Each task owns its strip of the accumulation buffer and its strip of every
+            // pixmap row; the strip stays in cache from clearing to packing.
+            strip.fill([0.0; 4]);
             draw_strip(&proj, &draws, &shaders, (s * STRIP) as u32, strip, occlusion);
-            for (i, col) in strip.chunks_exact_mut(h).enumerate() {
-                bg.fill_column((s * STRIP + i) as u32, col);
-            }
+            bg.fill_strip((s * STRIP) as u32, h, strip);
+            pack_strip(strip, h, &mut rows);
         });
-        write_pixmap(&accum, w, h, out);
         drop(shaders);
         drop(draws);
         self.accum = accum;
@@ -310,13 +314,28 @@ impl Drawers {
 }
 
 /// Copies the column-major accumulation buffer into the (row-major, premultiplied) pixmap.
-fn write_pixmap(accum: &[[f32; 4]], w: usize, h: usize, out: &mut Pixmap) {
-    out.data_mut().par_chunks_mut(w * 4).enumerate().for_each(|(y, row)| {
+/// Splits the pixmap's rows into per-strip segments: `result[s][y]` is the part of row `y`
+/// that strip `s` covers, so each strip task owns its pixels without sharing a row.
+fn strip_rows(data: &mut [u8], w: usize) -> Vec<Vec<&mut [u8]>> {
+    let n = w.div_ceil(STRIP);
+    let h = data.len() / (w * 4).max(1);
+    let mut strips: Vec<Vec<&mut [u8]>> = (0..n).map(|_| Vec::with_capacity(h)).collect();
+    for row in data.chunks_exact_mut(w * 4) {
+        for (s, seg) in row.chunks_mut(STRIP * 4).enumerate() {
+            strips[s].push(seg);
+        }
+    }
+    strips
+}
+
+/// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments.
+fn pack_strip(strip: &[[f32; 4]], h: usize, rows: &mut [&mut [u8]]) {
+    for (y, row) in rows.iter_mut().enumerate() {
         for (x, px) in row.chunks_exact_mut(4).enumerate() {
-            let a = accum[x * h + y];
+            let a = strip[x * h + y];
             px.copy_from_slice(&[to_u8(a[0]), to_u8(a[1]), to_u8(a[2]), to_u8(a[3])]);
         }
-    });
+    }
 }
 
 #[cfg(test)]
@@ -350,8 +369,11 @@ pub fn shade_sprite(
     mode: Mode,
     morph: bool,
 ) -> crate::color::LinearImage {
-    let view = crate::morph::select(asset, yaw, 0, f64::INFINITY, morph);
     let mode = mode.for_asset(asset);
+    let asset = asset.for_mode(mode);
+    let view = crate::morph::select(asset, yaw, 0, f64::INFINITY, morph);
+    let pose = crate::derive::Pose::object(yaw as f32);
+    let view = crate::derive::prepare_view(asset, view, mode, &pose, lights, ambient);
     let maps = mode.support_maps().map(|literal| {
         let m = crate::shade::support::rim_components(asset.map_resolution);
         let mut maps = SupportMaps::new(m, asset.radius, asset.height, literal);

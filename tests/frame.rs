@@ -1,0 +1,218 @@
+//! Whole frames: golden images, projection against hand-computed pixel positions, the
+//! panorama's yaw mapping, and identical bytes for any thread count.
+//!
+//! Goldens live in `tests/golden/*.png`. A mismatch writes `<name>.actual.png` and
+//! `<name>.diff.png` next to the golden; `SPRITEWALK_BLESS=1 cargo test --release --test frame`
+//! rewrites the goldens. Tolerance: `GOLDEN_TOLERANCE` per 8-bit channel.
+
+mod common;
+use common::*;
+use glam::{DVec2, DVec3, Vec3};
+use spritewalk::asset::SpriteAsset;
+use spritewalk::camera::Camera;
+use spritewalk::frame::Renderer;
+use spritewalk::scene::{Falloff, Light, Scene, SpriteInstance};
+use spritewalk::shade::Mode;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+
+/// Largest per-channel difference a golden may show (8-bit steps): libm's transcendental
+/// functions may round differently on other platforms; on this one frames are exact.
+const GOLDEN_TOLERANCE: u8 = 2;
+
+fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+}
+
+/// A synthetic sprite with layers, written once per test binary.
+fn sprite() -> Arc<SpriteAsset> {
+    static A: OnceLock<Arc<SpriteAsset>> = OnceLock::new();
+    A.get_or_init(|| {
+        let d = temp_dir("frame-sprite");
+        write_sprite(&d, 32, 64, 8, true);
+        Arc::new(SpriteAsset::load(&d).unwrap())
+    })
+    .clone()
+}
+
+/// A red, fully opaque sprite (every texel covered): edges are exactly the billboard's.
+fn red_card() -> Arc<SpriteAsset> {
+    static A: OnceLock<Arc<SpriteAsset>> = OnceLock::new();
+    A.get_or_init(|| {
+        let d = temp_dir("frame-card");
+        std::fs::write(d.join("sprite.toml"), "radius = 0.5\nheight = 2.0\nviews = 1\nalbedo = \"a{k}.png\"\n").unwrap();
+        image::RgbaImage::from_pixel(16, 32, image::Rgba([255, 0, 0, 255])).save(d.join("a0.png")).unwrap();
+        Arc::new(SpriteAsset::load(&d).unwrap())
+    })
+    .clone()
+}
+
+fn camera(x: f64, z: f64, yaw_deg: f64, hfov_deg: f64) -> Camera {
+    Camera { position: DVec2::new(x, z), eye_height: 1.6, yaw: yaw_deg.to_radians(), hfov: hfov_deg.to_radians(), pitch: 0.0 }
+}
+
+fn light(p: [f64; 3], e: f32, c: [f32; 3]) -> Light {
+    Light { position: DVec3::from_array(p), intensity: e, color: Vec3::from_array(c), falloff: Falloff::None }
+}
+
+/// A small scene: a few synthetic sprites, two coloured lights, the committed panorama and
+/// ground.
+fn small_scene(mode: Mode) -> Scene {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let mut s = Scene::empty(128, 96);
+    s.panorama = Some(Arc::new(
+        spritewalk::background::Panorama::load(&root.join("panoramas/hills.png"), 0.5, 90f32.to_radians()).unwrap(),
+    ));
+    s.ground = Some(Arc::new(spritewalk::background::TiledTexture::load(&root.join("ground/grass.png"), 4.0).unwrap()));
+    s.assets.push(sprite());
+    s.shading.mode = mode;
+    s.lights = vec![light([4.0, 3.0, 2.0], 0.8, [1.0, 0.9, 0.8]), light([-3.0, 2.0, -4.0], 0.4, [0.5, 0.6, 1.0])];
+    for (i, (x, z)) in [(0.0, -3.0), (1.2, -5.0), (-1.5, -6.5), (0.4, -9.0), (-0.3, -2.2)].into_iter().enumerate() {
+        s.sprites.push(SpriteInstance { asset: 0, position: DVec2::new(x, z), yaw: i as f64 * 0.7, scale: 1.0 });
+    }
+    s
+}
+
+fn render(scene: &Scene, cam: &Camera, w: u32, h: u32) -> image::RgbaImage {
+    let pm = Renderer::new(scene).render(scene, cam, w, h);
+    image::RgbaImage::from_raw(w, h, pm.data().to_vec()).unwrap()
+}
+
+/// Compares with the golden `name`, or writes it when blessing.
+fn check_golden(name: &str, img: &image::RgbaImage) {
+    let path = golden_dir().join(format!("{name}.png"));
+    if std::env::var_os("SPRITEWALK_BLESS").is_some() {
+        img.save(&path).unwrap();
+        return;
+    }
+    let golden = image::open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e} (run with SPRITEWALK_BLESS=1 to create it)", path.display()))
+        .to_rgba8();
+    assert_eq!(golden.dimensions(), img.dimensions(), "{name}: size");
+    let mut diff = image::RgbaImage::new(img.width(), img.height());
+    let mut worst = 0u8;
+    for (d, (a, b)) in diff.pixels_mut().zip(img.pixels().zip(golden.pixels())) {
+        let m = (0..4).map(|k| a[k].abs_diff(b[k])).max().unwrap();
+        worst = worst.max(m);
+        *d = image::Rgba([m.saturating_mul(32), 0, 0, 255]);
+    }
+    if worst > GOLDEN_TOLERANCE {
+        img.save(golden_dir().join(format!("{name}.actual.png"))).unwrap();
+        diff.save(golden_dir().join(format!("{name}.diff.png"))).unwrap();
+        panic!("{name}: differs from the golden by {worst} > {GOLDEN_TOLERANCE} (see {name}.diff.png)");
+    }
+}
+
+#[test]
+fn golden_frames_per_mode() {
+    for mode in Mode::ALL {
+        let s = small_scene(mode);
+        check_golden(&format!("small-{}", mode.name()), &render(&s, &camera(0.0, 0.0, 0.0, 70.0), 128, 96));
+    }
+}
+
+#[test]
+fn golden_turned_and_walked() {
+    let s = small_scene(Mode::Cylinder);
+    check_golden("small-turned", &render(&s, &camera(1.0, 1.5, 25.0, 60.0), 128, 96));
+}
+
+#[test]
+fn identical_bytes_for_any_thread_count() {
+    let s = small_scene(Mode::Cylinder);
+    let cam = camera(0.3, 0.5, -10.0, 75.0);
+    let frames: Vec<Vec<u8>> = [1, 2, 3]
+        .iter()
+        .map(|&n| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            pool.install(|| Renderer::new(&s).render(&s, &cam, 200, 120).data().to_vec())
+        })
+        .collect();
+    assert!(frames[0] == frames[1] && frames[1] == frames[2], "frames differ between thread counts");
+}
+
+#[test]
+fn identical_bytes_across_runs_of_one_renderer() {
+    let s = small_scene(Mode::Cylinder);
+    let cam = camera(0.0, 0.0, 5.0, 70.0);
+    let mut r = Renderer::new(&s);
+    let a = r.render(&s, &cam, 96, 64).data().to_vec();
+    let b = r.render(&s, &cam, 96, 64).data().to_vec();
+    assert_eq!(a, b, "a second frame with cached maps differs from the first");
+}
+
+fn is_red(p: &image::Rgba<u8>) -> bool {
+    p[0] == 255 && p[1] == 0 && p[2] == 0
+}
+
+/// The red card alone, unshaded, 200×100 at hfov 90° (focal 100 px), eye at 1.6 m.
+fn card_frame(x: f64, z: f64) -> image::RgbaImage {
+    let mut s = Scene::empty(200, 100);
+    s.assets.push(red_card());
+    s.shading.mode = Mode::Unshaded;
+    s.sprites.push(SpriteInstance { asset: 0, position: DVec2::new(x, z), yaw: 0.0, scale: 1.0 });
+    render(&s, &camera(0.0, 0.0, 0.0, 90.0), 200, 100)
+}
+
+/// Rows of column `x` that are red: (first, last + 1).
+fn red_rows(img: &image::RgbaImage, x: u32) -> (u32, u32) {
+    let rows: Vec<u32> = (0..img.height()).filter(|&y| is_red(img.get_pixel(x, y))).collect();
+    (rows[0], rows[rows.len() - 1] + 1)
+}
+
+#[test]
+fn projection_of_a_centred_card() {
+    // At 10 m: columns 100 ± 100·0.5/10 = [95, 105); bottom at 50 + 100·1.6/10 = 66, top at
+    // 50 − 100·0.4/10 = 46 (pixel rows whose centres fall inside).
+    let img = card_frame(0.0, -10.0);
+    let cols: Vec<u32> = (0..200).filter(|&x| is_red(img.get_pixel(x, 56))).collect();
+    assert_eq!((cols[0], *cols.last().unwrap()), (95, 104));
+    assert_eq!(red_rows(&img, 100), (46, 66));
+}
+
+#[test]
+fn exact_perspective_off_centre() {
+    // The card at (6, −8) faces the eye: n = (−0.6, 0.8), t = (0.8, 0.6), R = 0.5, so its left
+    // edge is at (5.6, −8.3) and its right edge at (6.4, −7.7): screen x 100 + 100·5.6/8.3 =
+    // 167.47 and 100 + 100·6.4/7.7 = 183.12, so pixel columns 167..=182. A vertical edge at
+    // depth z is f·H/z = 200/z px tall: 24.10 px on the left, 25.97 px on the right.
+    let img = card_frame(6.0, -8.0);
+    let cols: Vec<u32> = (0..200).filter(|&x| (0..100).any(|y| is_red(img.get_pixel(x, y)))).collect();
+    let (l, r) = (cols[0], *cols.last().unwrap());
+    assert_eq!((l, r), (167, 182));
+    let (lt, lb) = red_rows(&img, l);
+    let (rt, rb) = red_rows(&img, r);
+    assert!(((lb - lt) as f64 - 200.0 / 8.3).abs() <= 1.0, "left edge {lt}..{lb}");
+    assert!(((rb - rt) as f64 - 200.0 / 7.7).abs() <= 1.0, "right edge {rt}..{rb}");
+    assert!(rb - rt > lb - lt);
+}
+
+/// A panorama with one red column at u = `u`.
+fn marker_scene(u: f64) -> Scene {
+    let (w, h) = (720u32, 90u32);
+    let mut img = image::RgbaImage::from_pixel(w, h, image::Rgba([20, 40, 200, 255]));
+    let x = (u * w as f64) as u32;
+    for y in 0..h {
+        img.put_pixel(x, y, image::Rgba([255, 0, 0, 255]));
+    }
+    let mut s = Scene::empty(160, 90);
+    s.panorama = Some(Arc::new(spritewalk::background::Panorama::from_image(&img, 0.5, 90f32.to_radians())));
+    s
+}
+
+fn reddest_column(img: &image::RgbaImage, row: u32) -> u32 {
+    (0..img.width()).max_by_key(|&x| img.get_pixel(x, row)[0] as i32 - img.get_pixel(x, row)[2] as i32).unwrap()
+}
+
+#[test]
+fn panorama_turns_with_the_yaw() {
+    // Yaw 0 sees u = 0.5 in the centre. A marker at u = 0.5 + 40/360 is 40° to the right:
+    // turning right by 40° (yaw −40°) brings it to the centre column; turning by the field of
+    // view moves it by hfov/360 of the panorama's width.
+    let s = marker_scene(0.5 + 40.0 / 360.0 + 0.5 / 720.0);
+    let centre = render(&s, &camera(0.0, 0.0, -40.0, 90.0), 160, 90);
+    assert!((79..=80).contains(&reddest_column(&centre, 10)), "{}", reddest_column(&centre, 10));
+    // Before turning, it sits at the column of angle 40°: 80 + 80·tan 40° = 147.1.
+    let before = render(&s, &camera(0.0, 0.0, 0.0, 90.0), 160, 90);
+    assert!((146..=147).contains(&reddest_column(&before, 10)), "{}", reddest_column(&before, 10));
+}
