@@ -99,13 +99,15 @@ pub struct CylinderShader<'a> {
     pub ambient: f32,
 }
 
-/// What a column of the cylinder model keeps: Nc, its span and the lights that can reach it.
+/// What a column of the cylinder model keeps: its span and, per light not culled there, the
+/// rim vectors reduced to the four dot products eq. 5–7 need (see `pixel`).
 #[derive(Default)]
 pub struct CylinderColumn {
-    nc: Vec3,
-    span: Option<Span>,
-    /// (Lu[j], Ll[j], colour) of the lights not culled at this column.
-    lights: Vec<(Vec3, Vec3, Vec3)>,
+    /// First row of the span, and 1 / C_resY (0 when C_resY = 0: t = ½).
+    y1: f32,
+    inv_res: f32,
+    /// Per light: [Lu·Nc, Lu·Ns, Ll·Nc, Ll·Ns] and its colour.
+    lights: Vec<([f32; 4], Vec3)>,
 }
 
 impl Shader for CylinderShader<'_> {
@@ -113,24 +115,31 @@ impl Shader for CylinderShader<'_> {
 
     fn column(&self, c: usize, col: &mut CylinderColumn) {
         let g = column_geometry(c, self.width, self.maps.radius, &self.facing, self.maps.m);
-        col.nc = g.nc;
-        col.span = self.spans.get(c).copied().flatten();
+        let span = self.spans.get(c).copied().flatten().unwrap_or(Span { y1: 0, y2: 0 });
+        col.y1 = span.y1 as f32;
+        col.inv_res = if span.res_y() == 0 { 0.0 } else { 1.0 / span.res_y() as f32 };
         col.lights.clear();
         for (map, &color) in self.maps.lights.iter().zip(self.colors) {
             let (lu, ll) = (map.upper[g.j], map.lower[g.j]);
             if !provably_dark(g.nc, lu, ll) {
-                col.lights.push((lu, ll, color));
+                col.lights.push(([lu.dot(g.nc), lu.y, ll.dot(g.nc), ll.y], color));
             }
         }
     }
 
+    /// Eq. 5–7 per pixel, with the column's part hoisted: N = (Nc + m·Ns)/√(1 + m²) with
+    /// m = 2t − 1 (eq. 6, |Nc| = 1, Nc ⊥ Ns), so l·N = [t·(Lu·Nc + m·Lu·Ns) + (1 − t)·(Ll·Nc +
+    /// m·Ll·Ns)]/√(1 + m²) with l from eq. 5 — the same value as `eq5_light(..).dot(eq6_normal(..))`
+    /// (tested), without a vector normalisation per pixel.
     #[inline]
     fn pixel(&self, col: &CylinderColumn, r: usize, albedo: [f32; 4]) -> [f32; 3] {
-        let t = col.span.map_or(0.5, |s| span_t(r, s));
-        let n = eq6_normal(col.nc, t);
+        let t = if col.inv_res == 0.0 { 0.5 } else { ((r as f32 - col.y1) * col.inv_res).clamp(0.0, 1.0) };
+        let m = 2.0 * t - 1.0;
+        let inv = 1.0 / (1.0 + m * m).sqrt();
         let mut lit = Vec3::ZERO;
-        for &(lu, ll, color) in &col.lights {
-            lit += color * eq5_light(t, lu, ll).dot(n).max(0.0);
+        for &([au, bu, al, bl], color) in &col.lights {
+            let d = (t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv;
+            lit += color * d.max(0.0);
         }
         eq7_colour(Vec3::new(albedo[0], albedo[1], albedo[2]), self.ambient, lit).to_array()
     }
@@ -196,6 +205,32 @@ mod tests {
         // Albedo 0.5, ambient 0.1, one white light with l·N = 0.6: 0.5·(0.1 + 0.6) = 0.35.
         let c = eq7_colour(Vec3::splat(0.5), 0.1, Vec3::splat(0.6));
         assert!((c - Vec3::splat(0.35)).length() < 1e-6);
+    }
+
+    #[test]
+    fn hoisted_pixel_equals_the_equations() {
+        use super::super::support::{LightMap, ShadeLight, SupportMaps};
+        let light =
+            ShadeLight { position: Vec3::new(2.0, 3.0, 1.0), intensity: 0.9, color: Vec3::ONE, inverse_square: false };
+        let mut maps = SupportMaps::new(16, 1.0, 2.0, false);
+        maps.update(&[light]);
+        let spans = vec![Some(Span { y1: 2, y2: 12 }); 8];
+        let colors = [Vec3::ONE];
+        let f = Facing::from_yaw(0.4);
+        let sh = CylinderShader { maps: &maps, facing: f, width: 8, spans: &spans, colors: &colors, ambient: 0.1 };
+        let mut col = CylinderColumn::default();
+        for c in 0..8 {
+            sh.column(c, &mut col);
+            let g = column_geometry(c, 8, 1.0, &f, 16);
+            let lm: &LightMap = &maps.lights[0];
+            for r in 2..=12 {
+                let t = span_t(r, spans[c].unwrap());
+                let l = eq5_light(t, lm.upper[g.j], lm.lower[g.j]);
+                let want = eq7_colour(Vec3::splat(0.5), 0.1, Vec3::splat(l.dot(eq6_normal(g.nc, t)).max(0.0)));
+                let got = Vec3::from_array(sh.pixel(&col, r, [0.5, 0.5, 0.5, 1.0]));
+                assert!((got - want).length() < 1e-5, "c={c} r={r}: {got} vs {want}");
+            }
+        }
     }
 
     #[test]
