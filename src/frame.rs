@@ -107,6 +107,64 @@ impl Renderer {
     /// Renders into `out`, whose size is the frame size.
     pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
         let proj = camera.projection(out.width(), out.height());
+        let mut accum = std::mem::take(&mut self.accum);
+        let occlusion = self.options.occlusion;
+        self.with_plan(scene, &proj, |draws, shaders| {
+            let (w, h) = (proj.width as usize, proj.height as usize);
+            accum.resize(w * h, [0.0; 4]);
+            let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+            let rows = strip_rows(out.data_mut(), w);
+            accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
+                // Each task owns its strip of the accumulation buffer and its strip of every
+                // pixmap row; the strip stays in cache from clearing to packing.
+                strip.fill([0.0; 4]);
+                draw_strip(&proj, draws, shaders, (s * STRIP) as u32, strip, occlusion);
+                bg.fill_strip((s * STRIP) as u32, h, strip);
+                pack_strip(strip, h, &mut rows);
+            });
+        });
+        self.accum = accum;
+    }
+
+    /// The reference compositor: the same sprites, shaded and resampled by the same code, but
+    /// each drawn back to front onto the background by tiny-skia's `draw_pixmap` (premultiplied
+    /// SourceOver) after being quantised to its own pixmap. The fast path must agree with this
+    /// within one 8-bit step (tested).
+    pub fn render_reference(&mut self, scene: &Scene, camera: &Camera, width: u32, height: u32) -> Pixmap {
+        let proj = camera.projection(width, height);
+        let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+        let mut out = Pixmap::new(proj.width, proj.height).expect("a non-zero frame size");
+        let h = proj.height as usize;
+        let mut column = vec![[0.0f32; 4]; STRIP * h];
+        for s in 0..(proj.width as usize).div_ceil(STRIP) {
+            let n = STRIP.min(proj.width as usize - s * STRIP);
+            column[..n * h].fill([0.0; 4]);
+            bg.fill_strip((s * STRIP) as u32, h, &mut column[..n * h]);
+            blit_columns(&mut out, &column[..n * h], h, s * STRIP);
+        }
+        self.with_plan(scene, &proj, |draws, shaders| {
+            for i in (0..draws.len()).rev() {
+                let (x0, x1) = draws[i].billboard.cols;
+                let mut layer = vec![[0.0f32; 4]; (x1 - x0) as usize * h];
+                draw_strip(&proj, &draws[i..=i], &shaders[i..=i], x0, &mut layer, false);
+                let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
+                blit_columns(&mut pm, &layer, h, 0);
+                let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
+                out.draw_pixmap(x0 as i32, 0, pm.as_ref(), &paint, tiny_skia::Transform::identity(), None);
+            }
+        });
+        out
+    }
+
+    /// Culls and sets up every sprite for `proj`, then calls `draw` with the sprites front to
+    /// back (depth, id) and their shaders; updates the frame's counts.
+    fn with_plan<R>(
+        &mut self,
+        scene: &Scene,
+        proj: &Projection,
+        draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
+    ) -> R {
+        let proj = *proj;
         if self.states.len() != scene.sprites.len() {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
         }
@@ -131,28 +189,15 @@ impl Renderer {
             visible.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
         let draws: Vec<DrawSprite> =
             visible.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
-        let (w, h) = (proj.width as usize, proj.height as usize);
-        let mut accum = std::mem::take(&mut self.accum);
-        accum.resize(w * h, [0.0; 4]);
-        let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
-        let occlusion = self.options.occlusion;
-        let rows = strip_rows(out.data_mut(), w);
-        accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
-            // Each task owns its strip of the accumulation buffer and its strip of every
-            // pixmap row; the strip stays in cache from clearing to packing.
-            strip.fill([0.0; 4]);
-            draw_strip(&proj, &draws, &shaders, (s * STRIP) as u32, strip, occlusion);
-            bg.fill_strip((s * STRIP) as u32, h, strip);
-            pack_strip(strip, h, &mut rows);
-        });
+        let result = draw(&draws, &shaders);
         drop(shaders);
         drop(draws);
-        self.accum = accum;
         self.stats.maps_built = visible.iter().map(|v| v.built).sum();
         self.total_maps_built += self.stats.maps_built as u64;
         self.stats.drawn = visible.len();
         self.stats.sprites = scene.sprites.len();
         self.stats.culled = self.stats.sprites - self.stats.drawn;
+        result
     }
 
     /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).
@@ -326,6 +371,18 @@ fn strip_rows(data: &mut [u8], w: usize) -> Vec<Vec<&mut [u8]>> {
         }
     }
     strips
+}
+
+/// Writes column-major premultiplied pixels (`h` rows per column) into `pm` from column `x0`.
+fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
+    let w = pm.width() as usize;
+    let data = pm.data_mut();
+    for (i, col) in cols.chunks_exact(h).enumerate() {
+        for (y, a) in col.iter().enumerate() {
+            let o = (y * w + x0 + i) * 4;
+            data[o..o + 4].copy_from_slice(&[to_u8(a[0]), to_u8(a[1]), to_u8(a[2]), to_u8(a[3])]);
+        }
+    }
 }
 
 /// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments.

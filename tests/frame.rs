@@ -40,7 +40,8 @@ fn red_card() -> Arc<SpriteAsset> {
     static A: OnceLock<Arc<SpriteAsset>> = OnceLock::new();
     A.get_or_init(|| {
         let d = temp_dir("frame-card");
-        std::fs::write(d.join("sprite.toml"), "radius = 0.5\nheight = 2.0\nviews = 1\nalbedo = \"a{k}.png\"\n").unwrap();
+        std::fs::write(d.join("sprite.toml"), "radius = 0.5\nheight = 2.0\nviews = 1\nalbedo = \"a{k}.png\"\n")
+            .unwrap();
         image::RgbaImage::from_pixel(16, 32, image::Rgba([255, 0, 0, 255])).save(d.join("a0.png")).unwrap();
         Arc::new(SpriteAsset::load(&d).unwrap())
     })
@@ -48,7 +49,13 @@ fn red_card() -> Arc<SpriteAsset> {
 }
 
 fn camera(x: f64, z: f64, yaw_deg: f64, hfov_deg: f64) -> Camera {
-    Camera { position: DVec2::new(x, z), eye_height: 1.6, yaw: yaw_deg.to_radians(), hfov: hfov_deg.to_radians(), pitch: 0.0 }
+    Camera {
+        position: DVec2::new(x, z),
+        eye_height: 1.6,
+        yaw: yaw_deg.to_radians(),
+        hfov: hfov_deg.to_radians(),
+        pitch: 0.0,
+    }
 }
 
 fn light(p: [f64; 3], e: f32, c: [f32; 3]) -> Light {
@@ -215,4 +222,37 @@ fn panorama_turns_with_the_yaw() {
     // Before turning, it sits at the column of angle 40°: 80 + 80·tan 40° = 147.1.
     let before = render(&s, &camera(0.0, 0.0, 0.0, 90.0), 160, 90);
     assert!((146..=147).contains(&reddest_column(&before, 10)), "{}", reddest_column(&before, 10));
+}
+
+#[test]
+fn column_kernel_matches_tiny_skia_source_over() {
+    // The fast path composites front to back in f32 and quantises once; the reference draws
+    // each sprite, quantised, back to front with tiny-skia's draw_pixmap. Within one step.
+    for (mode, cam) in [(Mode::Cylinder, camera(0.0, 0.0, 0.0, 70.0)), (Mode::Flat, camera(0.6, 1.0, 12.0, 50.0))] {
+        let s = small_scene(mode);
+        let mut r = Renderer::new(&s);
+        let fast = r.render(&s, &cam, 160, 120);
+        let reference = r.render_reference(&s, &cam, 160, 120);
+        let worst = fast.data().iter().zip(reference.data()).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(worst <= 1, "{}: the column kernel differs from tiny-skia by {worst} steps", mode.name());
+    }
+}
+
+#[test]
+fn column_kernel_matches_tiny_skia_on_a_dense_scene() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
+    let s = spritewalk::scene::load(&p).unwrap();
+    let cam = Camera::from_start(&s.camera);
+    let mut r = Renderer::new(&s);
+    let fast = r.render(&s, &cam, 320, 180);
+    let reference = r.render_reference(&s, &cam, 320, 180);
+    let diffs: Vec<u8> = fast.data().iter().zip(reference.data()).map(|(a, b)| a.abs_diff(*b)).collect();
+    let worst = *diffs.iter().max().unwrap();
+    let over_one = diffs.iter().filter(|&&d| d > 1).count();
+    // Where several partly transparent sprite edges stack, tiny-skia rounds each layer to
+    // 8 bits before blending the next, the kernel rounds once: a pixel may then differ by 2.
+    // Everywhere else the bytes agree within one step.
+    assert!(worst <= 2, "the column kernel differs from tiny-skia by {worst} steps");
+    assert!(over_one * 10_000 <= diffs.len(), "{over_one} of {} channels differ by more than one step", diffs.len());
+    eprintln!("dense scene: {over_one} of {} channels differ by 2 steps, the rest by at most 1", diffs.len());
 }
