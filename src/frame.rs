@@ -49,8 +49,11 @@ pub struct FrameStats {
     pub sprites: usize,
     pub drawn: usize,
     pub culled: usize,
-    /// Light maps (one light, one support, one resolution) built for this frame.
+    /// Light maps (one light, one support, one resolution) built for the first time this frame
+    /// (a sprite seen for the first time, or at a mip level it was not drawn at before).
     pub maps_built: usize,
+    /// Light maps re-evaluated this frame because their light or their support changed.
+    pub maps_rebuilt: usize,
 }
 
 /// What a sprite keeps between frames: its support maps, per mip level and kind.
@@ -58,6 +61,8 @@ pub struct FrameStats {
 struct SpriteState {
     /// Index `2·level + literal`.
     maps: Vec<Option<SupportMaps>>,
+    /// Light maps of this sprite re-evaluated since the renderer was made.
+    rebuilt: u64,
 }
 
 /// A renderer for one scene: per-sprite caches and reusable buffers.
@@ -83,6 +88,7 @@ struct Visible {
     lights: Vec<ShadeLight>,
     colors: Vec<Vec3>,
     built: usize,
+    rebuilt: usize,
 }
 
 impl Renderer {
@@ -95,6 +101,11 @@ impl Renderer {
             stats: FrameStats::default(),
             total_maps_built: 0,
         }
+    }
+
+    /// Light maps of sprite `id` re-evaluated (their light or support changed) so far.
+    pub fn sprite_maps_rebuilt(&self, id: usize) -> u64 {
+        self.states.get(id).map_or(0, |s| s.rebuilt)
     }
 
     /// Renders a `width`×`height` frame.
@@ -193,6 +204,7 @@ impl Renderer {
         drop(shaders);
         drop(draws);
         self.stats.maps_built = visible.iter().map(|v| v.built).sum();
+        self.stats.maps_rebuilt = visible.iter().map(|v| v.rebuilt).sum();
         self.total_maps_built += self.stats.maps_built as u64;
         self.stats.drawn = visible.len();
         self.stats.sprites = scene.sprites.len();
@@ -265,7 +277,7 @@ fn prepare_sprite(
     let mode = opts.mode.unwrap_or(scene.shading.mode).for_asset(asset);
     let lights = relative_lights(scene, s.position);
     let colors = lights.iter().map(|l| l.color).collect();
-    let mut built = 0;
+    let (mut built, mut rebuilt) = (0, 0);
     if let Some(literal) = mode.support_maps() {
         let slot = 2 * level + literal as usize;
         if st.maps.len() <= slot {
@@ -274,13 +286,20 @@ fn prepare_sprite(
         let (r, h) = (billboard.radius as f32, billboard.height as f32);
         let m = crate::shade::support::rim_components((asset.map_resolution >> level).max(1));
         let maps = &mut st.maps[slot];
+        let existed = maps.is_some();
         if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h) {
             *maps = Some(SupportMaps::new(m, r, h, literal));
         }
-        built = maps.as_mut().map_or(0, |mp| mp.update(&lights));
+        let n = maps.as_mut().map_or(0, |mp| mp.update(&lights));
+        if existed {
+            rebuilt = n;
+            st.rebuilt += n as u64;
+        } else {
+            built = n;
+        }
     }
     let phi = billboard.yaw - s.yaw;
-    Some(Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built })
+    Some(Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built, rebuilt })
 }
 
 /// The mip level whose height is the smallest at least the sprite's screen height.
