@@ -202,9 +202,19 @@ pub struct SpriteAsset {
     pub has_normal: bool,
     pub has_depth: bool,
     pub notes: Vec<String>,
+    /// Assets derived from this one's coverage for the image-only modes, built on first use
+    /// (`for_mode`, `crate::derive`).
+    pub derived: crate::derive::DerivedCache,
 }
 
 impl SpriteAsset {
+    /// The asset whose layers `mode` shades: this one for the paper's modes and `normalmap`;
+    /// for the image-only modes (`silhouette`, `hull`, `hull-shadow`) the asset derived from
+    /// this one's coverage alone, built on first use and cached.
+    pub fn for_mode(&self, mode: crate::shade::Mode) -> &SpriteAsset {
+        crate::derive::for_mode(self, mode)
+    }
+
     /// Number of reference views K.
     pub fn view_count(&self) -> usize {
         self.views.len()
@@ -271,6 +281,7 @@ impl SpriteAsset {
             has_normal: f.normal.is_some(),
             has_depth: f.depth.is_some(),
             notes,
+            derived: Default::default(),
         })
     }
 }

@@ -187,6 +187,10 @@ pub struct TradeoffArgs {
     /// A small run, for CI.
     #[arg(long)]
     pub quick: bool,
+    /// Instead of the report, write the README's pictures into this folder (modes_compare.png,
+    /// figure9_10.png), with the assets cached under --out.
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
 }
 
 fn parse_mode(s: &str) -> std::result::Result<Mode, String> {
@@ -263,7 +267,7 @@ fn run(cmd: Command) -> Result<()> {
         Command::Timedemo(a) => timedemo(a),
         Command::Shade(a) => shade(a),
         Command::Bake(a) => crate::bake::bake_cli(&a.object, &a.out, a.views, a.width),
-        Command::Tradeoff(a) => crate::tradeoff::run(&a.out, a.quick),
+        Command::Tradeoff(a) => crate::tradeoff::main(&a.out, a.quick, a.figures.as_ref()),
         Command::Modes => {
             for m in Mode::ALL {
                 println!("{:<18} {:<22} {}", m.name(), layers_text(m), m.description());

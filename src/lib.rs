@@ -32,6 +32,7 @@ pub mod camera;
 pub mod cli;
 pub mod color;
 pub mod cull;
+pub mod derive;
 pub mod error;
 pub mod frame;
 pub mod morph;

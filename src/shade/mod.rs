@@ -45,11 +45,26 @@ pub enum Mode {
     CylinderLiteral,
     /// Per-pixel normals and positions from the normal and depth layers: the upper bound.
     NormalMap,
+    /// Beyond the paper, from the RGBA views alone: each row's opaque run as a circle.
+    Silhouette,
+    /// Beyond the paper, from the RGBA views alone: the visual hull of all K silhouettes.
+    Hull,
+    /// `hull` with self-shadowing against the hull.
+    HullShadow,
 }
 
 impl Mode {
     /// Every mode, in the order `spritewalk modes` lists them.
-    pub const ALL: [Mode; 5] = [Mode::Unshaded, Mode::Flat, Mode::Cylinder, Mode::CylinderLiteral, Mode::NormalMap];
+    pub const ALL: [Mode; 8] = [
+        Mode::Unshaded,
+        Mode::Flat,
+        Mode::Cylinder,
+        Mode::CylinderLiteral,
+        Mode::NormalMap,
+        Mode::Silhouette,
+        Mode::Hull,
+        Mode::HullShadow,
+    ];
 
     /// The name used in scene files and on the command line.
     pub fn name(self) -> &'static str {
@@ -59,6 +74,9 @@ impl Mode {
             Mode::Cylinder => "cylinder",
             Mode::CylinderLiteral => "cylinder-literal",
             Mode::NormalMap => "normalmap",
+            Mode::Silhouette => "silhouette",
+            Mode::Hull => "hull",
+            Mode::HullShadow => "hull-shadow",
         }
     }
 
@@ -88,6 +106,9 @@ impl Mode {
             Mode::Cylinder => "the paper's cylindrical shading support (eq. 1-7 as SPEC 4 reads them), lights culled only where they provably add nothing",
             Mode::CylinderLiteral => "the paper's model with its sub-space test as printed (drops overhead lights, jumps when a light crosses the axis)",
             Mode::NormalMap => "per-pixel normals from the normal layer and light vectors at each pixel's 3D point from the depth layer: the upper bound; falls back to cylinder without those layers",
+            Mode::Silhouette => "normals and depth from each view's silhouette alone: each row's opaque run taken as a circle, tilted by how its width and centre change with height; then shaded per pixel like normalmap",
+            Mode::Hull => "normals and depth from the visual hull that all K silhouettes carve together (exact per row, normals blended across the hull's facets), derived once per asset; then shaded per pixel like normalmap",
+            Mode::HullShadow => "hull, plus self-shadowing: each light is tested against a voxel grid of the visual hull (slower: shades the whole view up front)",
         }
     }
 
@@ -175,7 +196,12 @@ impl<'a> SpriteShader<'a> {
                 }),
                 None => flat(),
             },
-            Mode::NormalMap => match (&i.view.normal, &i.view.depth) {
+            // The image-only modes shade the layers of their derived asset (`SpriteAsset::
+            // for_mode`) like `normalmap`; `hull-shadow` views come pre-shaded and without
+            // layers from `crate::derive::prepare_view`, and pass through.
+            Mode::HullShadow if i.view.normal.is_none() => SpriteShader::Unshaded(UnshadedShader),
+            Mode::NormalMap | Mode::Silhouette | Mode::Hull | Mode::HullShadow => match (&i.view.normal, &i.view.depth)
+            {
                 (Some(n), Some(d)) => SpriteShader::NormalMap(NormalMapShader {
                     view: i.view,
                     normals: n,
