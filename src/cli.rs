@@ -22,7 +22,23 @@ pub struct Cli {
 }
 
 /// The window's keys, shown by `--help` (the window shows them on H).
-pub const KEYS_HELP: &str = "Without a subcommand: `spritewalk walk assets/scenes/default.toml`.\n\nWindow keys: W/S or Up/Down walk, A/D strafe, Left/Right turn, mouse drag turns and looks, Shift runs, PageUp/PageDown look up/down, M next shading mode, O toggles morphing, Tab selects a light, J/L orbit it, I/K raise/lower it, U toggles the HUD, H help overlay, P screenshot, Esc quits.";
+pub const KEYS_HELP: &str = "Without a subcommand: `spritewalk walk assets/scenes/default.toml`.
+
+Window keys:
+  W / Up, S / Down     walk forward / back        A / D        step left / right
+  Left / Right, Q / E  turn left / right          mouse drag   turn and look up/down
+  Shift (held)         run (3x), faster edits     PageUp/Down  look up / down (image shift)
+  Home                 look level                 R            back to the start view
+  M / Shift+M          next / previous mode       1 .. 9       shading mode by number
+  O                    view morphing on/off       Tab          select the next light
+  J / L                orbit the light            I / K        raise / lower the light
+  - / =                dim / brighten the light   U            HUD on/off
+  H or F1              help overlay               P            screenshot (spritewalk-NNNN.png)
+  Esc                  quit
+
+Scripted runs: `spritewalk walk SCENE --script FILE [--frames N] [--record DIR]` plays a timeline
+of lines like `frame 0 key W down`, `+30 key W up`, `frame 40 key Left tap`,
+`frame 50 mouse drag 120 0 over 10`, `frame 90 end` with a fixed step of 1/30 s.";
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
@@ -44,6 +60,7 @@ pub enum Command {
 }
 
 #[derive(Args, Debug, Clone)]
+#[command(after_help = KEYS_HELP)]
 pub struct WalkArgs {
     /// Scene file.
     #[arg(default_value = DEFAULT_SCENE)]

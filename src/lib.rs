@@ -16,6 +16,8 @@
 //! 8. [`frame`] runs the stages and writes a tiny-skia pixmap.
 //!
 //! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`].
+//! The walkthrough: [`walk`] (input to camera, lights, options; collision), [`hud`] (overlays),
+//! [`script`] (scripted input timelines), `window` (the minifb window, feature `window`).
 //!
 //! ```
 //! use spritewalk::{camera::Camera, frame::Renderer, scene::Scene};
@@ -35,12 +37,15 @@ pub mod cull;
 pub mod derive;
 pub mod error;
 pub mod frame;
+pub mod hud;
 pub mod morph;
 pub mod raster;
 pub mod scene;
+pub mod script;
 pub mod shade;
 pub mod timedemo;
 pub mod tradeoff;
+pub mod walk;
 #[cfg(feature = "window")]
 pub mod window;
 
