@@ -287,7 +287,8 @@ fn prepare_sprite(
         let m = crate::shade::support::rim_components((asset.map_resolution >> level).max(1));
         let maps = &mut st.maps[slot];
         let existed = maps.is_some();
-        if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h) {
+        // Keyed by the whole support: radius, height and M (another asset may share R and H).
+        if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h || mp.m != m) {
             *maps = Some(SupportMaps::new(m, r, h, literal));
         }
         let n = maps.as_mut().map_or(0, |mp| mp.update(&lights));

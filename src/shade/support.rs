@@ -22,18 +22,25 @@ pub struct ShadeLight {
 
 impl ShadeLight {
     /// The light vector at point `p`: E·normalize(I − p) (the paper writes P − I; the vector
-    /// must point to the light). Zero at zero distance, never NaN.
+    /// must point to the light). Zero at zero distance, never NaN; an inverse-square light's
+    /// length is capped at `MAX_LIGHT_LENGTH` (E / d² is infinite for a light a denormal
+    /// distance from `p`, and ∞·0 is NaN).
     #[inline]
     pub fn vector_at(&self, p: Vec3) -> Vec3 {
         let d = self.position - p;
         let len2 = d.length_squared();
-        if !(len2 > 0.0) || !len2.is_finite() {
+        if len2 <= 0.0 || !len2.is_finite() {
             return Vec3::ZERO;
         }
-        let e = if self.inverse_square { self.intensity / len2 } else { self.intensity };
+        let e = if self.inverse_square { (self.intensity / len2).min(MAX_LIGHT_LENGTH) } else { self.intensity };
         d * (e / len2.sqrt())
     }
 }
+
+/// Longest light vector of an inverse-square light: far past what a pixel can show (colours
+/// saturate at 1), small enough that colour (≤ 1e6) times this, summed over every light a scene
+/// may hold, stays finite in f32.
+pub const MAX_LIGHT_LENGTH: f32 = 1e12;
 
 /// Number of rim components M = 2·S_res (eq. 1: α = π / S_res, so 2π / α = 2·S_res).
 pub fn rim_components(s_res: usize) -> usize {
