@@ -61,13 +61,17 @@ impl<C: Default> ColumnDrawer<C> {
         }
         shader.column(c, &mut self.col);
         let column = &view.albedo[c * view.height..(c + 1) * view.height];
-        for i in first as usize..end as usize {
-            let px = &mut accum[i];
+        // Texel row of screen row i: (y_bottom − (i + ½))·rows_per_px, in f32 relative to the
+        // first row (the offsets stay small, so f32 is exact enough).
+        let (first, end) = (first as usize, end as usize);
+        let r0 = ((hit.y_bottom - (first as f64 + 0.5)) * rows_per_px) as f32;
+        let dr = rows_per_px as f32;
+        let (lo, hi) = (span.y1 as usize, span.y2 as usize);
+        for (k, px) in accum[first..end].iter_mut().enumerate() {
             if self.occlusion && px[3] >= OPAQUE {
                 continue;
             }
-            let rf = (hit.y_bottom - (i as f64 + 0.5)) * rows_per_px;
-            let r = (rf.max(0.0) as usize).clamp(span.y1 as usize, span.y2 as usize);
+            let r = ((r0 - k as f32 * dr).max(0.0) as usize).clamp(lo, hi);
             let texel = column[r];
             let a = texel[3];
             if a <= 0.0 {

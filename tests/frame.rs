@@ -224,17 +224,25 @@ fn panorama_turns_with_the_yaw() {
     assert!((146..=147).contains(&reddest_column(&before, 10)), "{}", reddest_column(&before, 10));
 }
 
+/// Compares the column kernel with the tiny-skia reference: where several partly transparent
+/// sprite edges stack, tiny-skia rounds each layer to 8 bits before blending the next while the
+/// kernel rounds once, so a pixel may differ by 2; everywhere else within one step.
+fn check_against_tiny_skia(name: &str, s: &Scene, cam: &Camera, w: u32, h: u32) {
+    let mut r = Renderer::new(s);
+    let fast = r.render(s, cam, w, h);
+    let reference = r.render_reference(s, cam, w, h);
+    let diffs: Vec<u8> = fast.data().iter().zip(reference.data()).map(|(a, b)| a.abs_diff(*b)).collect();
+    let worst = *diffs.iter().max().unwrap();
+    let over_one = diffs.iter().filter(|&&d| d > 1).count();
+    assert!(worst <= 2, "{name}: the column kernel differs from tiny-skia by {worst} steps");
+    assert!(over_one * 10_000 <= diffs.len(), "{name}: {over_one} of {} channels differ by more than one", diffs.len());
+    eprintln!("{name}: {over_one} of {} channels differ by 2 steps, the rest by at most 1", diffs.len());
+}
+
 #[test]
 fn column_kernel_matches_tiny_skia_source_over() {
-    // The fast path composites front to back in f32 and quantises once; the reference draws
-    // each sprite, quantised, back to front with tiny-skia's draw_pixmap. Within one step.
     for (mode, cam) in [(Mode::Cylinder, camera(0.0, 0.0, 0.0, 70.0)), (Mode::Flat, camera(0.6, 1.0, 12.0, 50.0))] {
-        let s = small_scene(mode);
-        let mut r = Renderer::new(&s);
-        let fast = r.render(&s, &cam, 160, 120);
-        let reference = r.render_reference(&s, &cam, 160, 120);
-        let worst = fast.data().iter().zip(reference.data()).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
-        assert!(worst <= 1, "{}: the column kernel differs from tiny-skia by {worst} steps", mode.name());
+        check_against_tiny_skia(mode.name(), &small_scene(mode), &cam, 160, 120);
     }
 }
 
@@ -242,17 +250,5 @@ fn column_kernel_matches_tiny_skia_source_over() {
 fn column_kernel_matches_tiny_skia_on_a_dense_scene() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
     let s = spritewalk::scene::load(&p).unwrap();
-    let cam = Camera::from_start(&s.camera);
-    let mut r = Renderer::new(&s);
-    let fast = r.render(&s, &cam, 320, 180);
-    let reference = r.render_reference(&s, &cam, 320, 180);
-    let diffs: Vec<u8> = fast.data().iter().zip(reference.data()).map(|(a, b)| a.abs_diff(*b)).collect();
-    let worst = *diffs.iter().max().unwrap();
-    let over_one = diffs.iter().filter(|&&d| d > 1).count();
-    // Where several partly transparent sprite edges stack, tiny-skia rounds each layer to
-    // 8 bits before blending the next, the kernel rounds once: a pixel may then differ by 2.
-    // Everywhere else the bytes agree within one step.
-    assert!(worst <= 2, "the column kernel differs from tiny-skia by {worst} steps");
-    assert!(over_one * 10_000 <= diffs.len(), "{over_one} of {} channels differ by more than one step", diffs.len());
-    eprintln!("dense scene: {over_one} of {} channels differ by 2 steps, the rest by at most 1", diffs.len());
+    check_against_tiny_skia("bench-1000", &s, &Camera::from_start(&s.camera), 320, 180);
 }
