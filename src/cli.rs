@@ -34,6 +34,7 @@ Window keys:
   J / L                orbit the light            I / K        raise / lower the light
   - / =                dim / brighten the light   U            HUD on/off
   H or F1              help overlay               P            screenshot (spritewalk-NNNN.png)
+  F                    lower resolution while moving on/off (on: keeps the frame rate up)
   Esc                  quit
 
 Scripted runs: `spritewalk walk SCENE --script FILE [--frames N] [--record DIR]` plays a timeline

@@ -142,6 +142,8 @@ pub struct HudInfo<'a> {
     pub stats: FrameStats,
     /// Whether some sprite lacks the layers of the mode (and uses `cylinder` instead).
     pub mode_falls_back: bool,
+    /// Render size over window size (below 1 while the view moves on a slow machine).
+    pub render_scale: f64,
     /// A short message (screenshot saved, ...), shown even without the HUD.
     pub message: Option<&'a str>,
 }
@@ -152,6 +154,9 @@ pub fn hud_lines(info: &HudInfo) -> Vec<(String, [u8; 3])> {
     let mut out = Vec::new();
     out.push((
         match info.timing {
+            Timing::Measured(Some(ms)) if info.render_scale < 0.995 => {
+                format!("{:.0} fps {ms:.1} ms @{:.0}%", 1000.0 / ms.max(1e-3), info.render_scale * 100.0)
+            }
             Timing::Measured(Some(ms)) => format!("{:.0} fps  {ms:.1} ms/frame", 1000.0 / ms.max(1e-3)),
             Timing::Measured(None) => "-- fps".to_string(),
             Timing::Scripted { frame, of, dt } => format!("script {frame}/{of} dt {:.1}ms", dt * 1000.0),
@@ -198,7 +203,10 @@ pub fn draw_overlays(pm: &mut Pixmap, info: &HudInfo) {
     let scale = ui_scale(pm.width(), pm.height());
     if info.state.hud {
         draw_light_markers(pm, &info.state.camera, info.state, scale);
-        draw_hud(pm, info, scale);
+        // The help panel takes the HUD's place.
+        if !info.state.help {
+            draw_hud(pm, info, scale);
+        }
     }
     if info.state.help {
         draw_help(pm, scale);
@@ -300,6 +308,7 @@ mod tests {
             state: s,
             stats: FrameStats { sprites: 10, drawn: 4, culled: 6, ..FrameStats::default() },
             mode_falls_back: false,
+            render_scale: 1.0,
             message: Some("saved shot.png"),
         }
     }
@@ -344,6 +353,8 @@ mod tests {
         assert!(all.contains(">L1 1.0,3.0,-5.0 E0.80"), "{all}");
         // Short enough for a small window.
         assert!(lines.iter().all(|l| l.len() <= 30), "{all}");
+        let low = HudInfo { render_scale: 0.5, ..info(&s) };
+        assert!(hud_lines(&low)[0].0.contains("@50%"), "{:?}", hud_lines(&low)[0]);
     }
 
     #[test]

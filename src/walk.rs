@@ -12,7 +12,6 @@ use crate::frame::RenderOptions;
 use crate::scene::{Light, Scene};
 use crate::shade::Mode;
 use glam::{DVec2, DVec3};
-use std::collections::HashMap;
 
 /// Walking speed, m/s.
 pub const WALK_SPEED: f64 = 2.5;
@@ -68,6 +67,7 @@ pub enum Key {
     H,
     F1,
     P,
+    F,
     Escape,
     /// The digit keys 1..9.
     Digit(u8),
@@ -75,7 +75,7 @@ pub enum Key {
 
 impl Key {
     /// Every key, for the script's names.
-    pub const ALL: [Key; 39] = [
+    pub const ALL: [Key; 40] = [
         Key::W,
         Key::A,
         Key::S,
@@ -104,6 +104,7 @@ impl Key {
         Key::H,
         Key::F1,
         Key::P,
+        Key::F,
         Key::Escape,
         Key::Digit(1),
         Key::Digit(2),
@@ -148,6 +149,7 @@ impl Key {
             Key::H => "H",
             Key::F1 => "F1",
             Key::P => "P",
+            Key::F => "F",
             Key::Escape => "Esc",
             Key::Digit(1) => "1",
             Key::Digit(2) => "2",
@@ -190,6 +192,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("I / K", "raise / lower the light"),
     ("- / =", "dim / brighten the light"),
     ("U", "HUD on / off"),
+    ("F", "lower resolution while moving on / off"),
     ("H or F1", "this help on / off"),
     ("P", "save a screenshot PNG"),
     ("Esc", "quit"),
@@ -249,13 +252,16 @@ pub struct WalkState {
     pub options: RenderOptions,
     pub hud: bool,
     pub help: bool,
+    /// Whether the window may render at a lower resolution while the view moves, to keep
+    /// the frame rate up (the still view is always drawn at full resolution).
+    pub adaptive: bool,
     /// Centre the selected light orbits around: picked when J or L goes down (see
     /// [`WalkState::orbit_centre`]).
     pub centre: DVec2,
     pub requests: Requests,
     colliders: Colliders,
-    /// Sprite positions (x, z), to pick the orbit centre from.
-    sprites: std::sync::Arc<[DVec2]>,
+    /// Sprite positions (x, z) and support radii, to pick the orbit centre from.
+    sprites: std::sync::Arc<[(DVec2, f64)]>,
     /// The mean sprite position: the orbit centre when no sprite is in view.
     scene_centre: DVec2,
     /// Whether J or L was held last frame.
@@ -279,33 +285,43 @@ impl WalkState {
             options: RenderOptions { mode: Some(options.mode.unwrap_or(scene.shading.mode)), ..options },
             hud: true,
             help: false,
+            adaptive: true,
             centre,
             requests: Requests::default(),
             colliders: Colliders::new(scene, COLLISION_MARGIN),
-            sprites: scene.sprites.iter().map(|s| s.position).collect(),
+            sprites: scene
+                .sprites
+                .iter()
+                .map(|s| (s.position, scene.assets[s.asset].radius as f64 * s.scale))
+                .collect(),
             scene_centre: centre,
             orbiting: false,
         }
     }
 
-    /// What a light orbits around: the sprite the camera looks at (the one nearest the view
-    /// axis, within 15° of it and 40 m), else the mean of all sprite positions.
+    /// What a light orbits around: the sprite the camera looks at (the nearest whose support
+    /// the view axis meets; else the one nearest the axis within 15° and 40 m), else the mean
+    /// of all sprite positions.
     pub fn orbit_centre(&self) -> DVec2 {
         let (eye, fwd) = (self.camera.position, self.camera.forward());
         let cos_max = 15f64.to_radians().cos();
-        let mut best: Option<(f64, DVec2)> = None;
-        for &p in self.sprites.iter() {
+        let mut hit: Option<(f64, DVec2)> = None;
+        let mut near: Option<(f64, DVec2)> = None;
+        for &(p, r) in self.sprites.iter() {
             let d = p - eye;
-            let dist = d.length();
-            if !(dist > 1e-9 && dist <= 40.0) {
+            let (dist, along) = (d.length(), d.dot(fwd));
+            if !(along > 0.0 && dist <= 40.0) {
                 continue;
             }
-            let cos = d.dot(fwd) / dist;
-            if cos >= cos_max && best.is_none_or(|(c, _)| cos > c) {
-                best = Some((cos, p));
+            if (d - fwd * along).length() <= r && hit.is_none_or(|(t, _)| along < t) {
+                hit = Some((along, p));
+            }
+            let cos = along / dist;
+            if cos >= cos_max && near.is_none_or(|(c, _)| cos > c) {
+                near = Some((cos, p));
             }
         }
-        best.map_or(self.scene_centre, |(_, p)| p)
+        hit.or(near).map_or(self.scene_centre, |(_, p)| p)
     }
 
     /// The shading mode in use.
@@ -327,7 +343,7 @@ impl WalkState {
     /// (the frame or an overlay).
     pub fn apply(&mut self, input: &InputFrame, dt: f64) -> bool {
         let dt = if dt.is_finite() { dt.clamp(0.0, 0.25) } else { 0.0 };
-        let before = (self.view(), self.selected, self.hud, self.help);
+        let before = (self.view(), self.selected, self.hud, self.help, self.adaptive);
         let shift = input.shift();
         self.walk(input, dt, shift);
         self.switches(input, shift);
@@ -338,7 +354,7 @@ impl WalkState {
         if input.hit(Key::Escape) {
             self.requests.quit = true;
         }
-        before != (self.view(), self.selected, self.hud, self.help)
+        before != (self.view(), self.selected, self.hud, self.help, self.adaptive)
     }
 
     fn walk(&mut self, input: &InputFrame, dt: f64, shift: bool) {
@@ -384,6 +400,9 @@ impl WalkState {
         }
         if input.hit(Key::U) {
             self.hud = !self.hud;
+        }
+        if input.hit(Key::F) {
+            self.adaptive = !self.adaptive;
         }
         if input.hit(Key::H) || input.hit(Key::F1) {
             self.help = !self.help;
@@ -437,12 +456,18 @@ pub fn wrap_angle(a: f64) -> f64 {
     (a + PI).rem_euclid(TAU) - PI
 }
 
-/// The sprites' support circles on the ground, found through a uniform grid.
+/// The sprites' support circles on the ground, found through a uniform grid (cells of about
+/// four typical radii, stored densely: a counting sort of the circles by cell).
 #[derive(Clone, Debug, Default)]
 pub struct Colliders {
     cell: f64,
-    cells: HashMap<(i64, i64), Vec<Circle>>,
-    /// Circles too large for the grid, checked one by one.
+    origin: DVec2,
+    nx: usize,
+    nz: usize,
+    /// `circles[starts[i]..starts[i + 1]]` lie in cell `i = iz·nx + ix`.
+    starts: Vec<u32>,
+    circles: Vec<Circle>,
+    /// Circles larger than a cell, checked one by one.
     large: Vec<Circle>,
 }
 
@@ -468,29 +493,65 @@ impl Colliders {
         let mut radii: Vec<f64> = circles.iter().map(|c| c.radius).collect();
         radii.sort_by(f64::total_cmp);
         let typical = radii.get(radii.len() / 2).copied().unwrap_or(1.0);
-        let cell = (4.0 * typical).max(1.0);
-        let mut out = Colliders { cell, ..Colliders::default() };
-        for c in circles {
-            if c.radius > cell {
-                out.large.push(c);
-            } else {
-                out.cells.entry(out.key(c.centre)).or_default().push(c);
-            }
+        let mut cell = (4.0 * typical).max(1.0);
+        let (large, small): (Vec<Circle>, Vec<Circle>) = circles.into_iter().partition(|c| c.radius > cell);
+        if small.is_empty() {
+            return Colliders { cell, large, ..Colliders::default() };
         }
+        let lo = small.iter().fold(DVec2::splat(f64::INFINITY), |m, c| m.min(c.centre));
+        let hi = small.iter().fold(DVec2::splat(f64::NEG_INFINITY), |m, c| m.max(c.centre));
+        // Coarser cells until the grid has at most a few cells per circle (sparse scenes,
+        // sprites far apart): still correct, only more circles per cell.
+        let most = 4.0 * small.len() as f64 + 1024.0;
+        let dims = |cell: f64| (((hi - lo) / cell).floor() + 1.0).max(DVec2::ONE);
+        while dims(cell).x * dims(cell).y > most {
+            cell *= 2.0;
+        }
+        let d = dims(cell);
+        let mut out = Colliders { cell, origin: lo, nx: d.x as usize, nz: d.y as usize, large, ..Colliders::default() };
+        let index: Vec<usize> = small.iter().map(|c| out.cell_index(c.centre)).collect();
+        let mut starts = vec![0u32; out.nx * out.nz + 1];
+        for &i in &index {
+            starts[i + 1] += 1;
+        }
+        for i in 1..starts.len() {
+            starts[i] += starts[i - 1];
+        }
+        let mut fill = starts.clone();
+        let mut placed = vec![Circle { centre: DVec2::ZERO, radius: 0.0 }; small.len()];
+        for (c, &i) in small.iter().zip(&index) {
+            placed[fill[i] as usize] = *c;
+            fill[i] += 1;
+        }
+        out.starts = starts;
+        out.circles = placed;
         out
     }
 
-    fn key(&self, p: DVec2) -> (i64, i64) {
-        ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64)
+    /// Cell coordinates of `p` (may lie outside the grid).
+    fn cell_of(&self, p: DVec2) -> (i64, i64) {
+        let q = ((p - self.origin) / self.cell).floor();
+        (q.x as i64, q.y as i64)
+    }
+
+    /// Index of the cell of a circle centre (always inside the grid).
+    fn cell_index(&self, p: DVec2) -> usize {
+        let (x, z) = self.cell_of(p);
+        let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+        clamp(z, self.nz) * self.nx + clamp(x, self.nx)
     }
 
     /// The circles that may contain `p`.
     fn near(&self, p: DVec2) -> impl Iterator<Item = &Circle> {
-        let (cx, cz) = self.key(p);
+        let (cx, cz) = self.cell_of(p);
+        let (nx, nz) = (self.nx as i64, self.nz as i64);
         (-1..=1)
-            .flat_map(move |dx| (-1..=1).map(move |dz| (cx.saturating_add(dx), cz.saturating_add(dz))))
-            .filter_map(|k| self.cells.get(&k))
-            .flatten()
+            .flat_map(move |dz| (-1..=1).map(move |dx| (cx.saturating_add(dx), cz.saturating_add(dz))))
+            .filter(move |&(x, z)| (0..nx).contains(&x) && (0..nz).contains(&z))
+            .flat_map(move |(x, z)| {
+                let i = (z * nx + x) as usize;
+                &self.circles[self.starts[i] as usize..self.starts[i + 1] as usize]
+            })
             .chain(&self.large)
     }
 
@@ -506,7 +567,7 @@ impl Colliders {
         let mut p = to;
         for _ in 0..4 {
             let mut moved = false;
-            for c in self.near(p).copied().collect::<Vec<_>>() {
+            for c in self.near(p) {
                 let d = p - c.centre;
                 let r2 = c.radius * c.radius;
                 if d.length_squared() < r2 {
@@ -645,6 +706,51 @@ mod tests {
             let truth = circles.iter().any(|k| (p - k.centre).length_squared() < k.radius * k.radius);
             assert_eq!(c.blocked(p), truth, "{p}");
         }
+        // Sprites far apart: the grid coarsens instead of growing.
+        let far = Colliders::from_circles(vec![
+            Circle { centre: DVec2::ZERO, radius: 1.0 },
+            Circle { centre: DVec2::splat(1e7), radius: 1.0 },
+        ]);
+        assert!(far.nx * far.nz <= 1032, "{} x {}", far.nx, far.nz);
+        assert!(far.blocked(DVec2::new(0.5, 0.0)) && far.blocked(DVec2::splat(1e7 - 0.5)));
+        assert!(!far.blocked(DVec2::splat(5e6)) && !far.blocked(DVec2::splat(-3.0)));
+        assert!(!Colliders::default().blocked(DVec2::ZERO));
+    }
+
+    /// Cost of one collision step against many sprites, grid against a linear scan; run with
+    /// `cargo test --release --lib collision_cost -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn collision_cost() {
+        for n in [10_000usize, 2_000_000] {
+            let mut rng = crate::scene::SplitMix64(9);
+            let side = (n as f64).sqrt() * 4.0;
+            let circles: Vec<Circle> = (0..n)
+                .map(|_| Circle {
+                    centre: DVec2::new(rng.unit() * side, rng.unit() * side),
+                    radius: 0.5 + rng.unit() + COLLISION_MARGIN,
+                })
+                .collect();
+            let t = std::time::Instant::now();
+            let c = Colliders::from_circles(circles.clone());
+            let build = t.elapsed().as_secs_f64() * 1e3;
+            let pts: Vec<DVec2> = (0..10_000).map(|_| DVec2::new(rng.unit() * side, rng.unit() * side)).collect();
+            let t = std::time::Instant::now();
+            let mut acc = 0.0;
+            for p in &pts {
+                acc += c.resolve(*p - DVec2::X * 0.05, *p).x;
+            }
+            let grid_us = t.elapsed().as_secs_f64() * 1e6 / pts.len() as f64;
+            let t = std::time::Instant::now();
+            let reps = 20.min(pts.len());
+            for p in &pts[..reps] {
+                acc += circles.iter().filter(|k| (*p - k.centre).length_squared() < k.radius * k.radius).count() as f64;
+            }
+            let scan_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
+            eprintln!(
+                "{n} sprites: grid built in {build:.1} ms, resolve {grid_us:.2} us/step; linear scan {scan_us:.0} us/step ({acc:.0})"
+            );
+        }
     }
 
     #[test]
@@ -673,18 +779,31 @@ mod tests {
         assert_eq!(s.options.morph, !morph);
         assert!(s.apply(&pressed(&[Key::U]), 0.0) && !s.hud);
         assert!(s.apply(&pressed(&[Key::H]), 0.0) && s.help);
+        assert!(s.apply(&pressed(&[Key::F]), 0.0) && !s.adaptive);
         assert!(s.view() == s.clone().view(), "overlays are not part of the view");
     }
 
     #[test]
     fn light_orbit_keeps_radius_and_height() {
         let mut s = state_with(&[], vec![light(4.0, 3.0, 2.0), light(-1.0, 5.0, 0.0)]);
-        s.sprites = vec![DVec2::new(1.0, -1.0), DVec2::new(5.0, 5.0), DVec2::new(-20.0, 0.0)].into();
+        s.sprites = vec![
+            (DVec2::new(1.2, -8.0), 0.5),
+            (DVec2::new(1.0, -1.0), 0.5),
+            (DVec2::new(1.0, -5.0), 0.5),
+            (DVec2::new(5.0, 5.0), 0.5),
+            (DVec2::new(-20.0, 0.0), 0.5),
+        ]
+        .into();
         s.scene_centre = DVec2::new(-4.0, -4.0);
-        // The camera at (1, 3) looks along -z, right at the sprite at (1, -1).
+        // The camera at (1, 3) looks along -z, right at the sprite at (1, -1): the nearest on
+        // the view axis.
         s.camera.position = DVec2::new(1.0, 3.0);
         s.camera.yaw = 0.0;
         assert_eq!(s.orbit_centre(), DVec2::new(1.0, -1.0));
+        // Looking 11° past it: no support on the axis, the sprite nearest the axis.
+        s.camera.yaw = 0.2;
+        assert_eq!(s.orbit_centre(), DVec2::new(1.0, -1.0));
+        s.camera.yaw = 0.0;
         let r0 = (DVec2::new(4.0, 2.0) - DVec2::new(1.0, -1.0)).length();
         for _ in 0..37 {
             assert!(s.apply(&held(&[Key::J]), 0.1));

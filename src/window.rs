@@ -97,8 +97,11 @@ struct Walk {
     limit: Option<u64>,
     frame: u64,
     quit: bool,
-    /// What the current `render` shows, and its size.
-    drawn: Option<(ViewKey, (u32, u32))>,
+    /// What the current `render` shows.
+    drawn: Option<Drawn>,
+    /// Render scale while moving (adapted to the frame time), and whether it is allowed.
+    scale: f64,
+    adaptive: bool,
     /// Overlay state the current `shown` has (HUD, help, selection, message).
     shown_overlay: Option<OverlayKey>,
     render: Pixmap,
@@ -116,6 +119,9 @@ struct Walk {
     /// Ms per frame of all drawn frames, for the summary at the end.
     all_ms: Vec<f64>,
 }
+
+/// The view, window size and render size of a rendered frame.
+type Drawn = (ViewKey, (u32, u32), (u32, u32));
 
 #[derive(Clone, Debug, PartialEq)]
 struct OverlayKey {
@@ -140,6 +146,8 @@ impl Walk {
             frame: 0,
             quit: false,
             drawn: None,
+            scale: 1.0,
+            adaptive: true,
             shown_overlay: None,
             render: Pixmap::new(1, 1).expect("1x1"),
             shown: Pixmap::new(1, 1).expect("1x1"),
@@ -207,21 +215,37 @@ impl Walk {
         if self.message.as_ref().is_some_and(|(_, until)| self.clock >= *until) {
             self.message = None;
         }
+        if self.state.adaptive != self.adaptive {
+            self.adaptive = self.state.adaptive;
+            let on = if self.adaptive { "on" } else { "off" };
+            self.message = Some((format!("lower resolution while moving: {on}"), self.clock + MESSAGE_SECONDS));
+        }
         let clamp = |v: usize| v.clamp(1, crate::scene::MAX_OUTPUT_SIDE as usize) as u32;
         let size = (clamp(window_size.0), clamp(window_size.1));
         let t0 = Instant::now();
         let view = self.state.view();
-        let rendered = self.drawn.as_ref().is_none_or(|(v, s)| *s != size || *v != view);
+        // While the view moves, live runs may render smaller to keep the frame rate up; a still
+        // view is always drawn at full size. Scripted and recorded runs never scale.
+        let moving = self.drawn.as_ref().is_some_and(|d| d.0 != view);
+        let adaptive = self.adaptive && moving && self.player.is_none() && self.record.is_none();
+        let scale = if adaptive { self.scale } else { 1.0 };
+        let rsize = (((size.0 as f64 * scale).round() as u32).max(1), ((size.1 as f64 * scale).round() as u32).max(1));
+        let rendered = self.drawn.as_ref().is_none_or(|d| d.0 != view || d.1 != size || d.2 != rsize);
         if rendered {
-            if (self.render.width(), self.render.height()) != size {
-                self.render = Pixmap::new(size.0, size.1).expect("a frame size in 1..=MAX_OUTPUT_SIDE");
-                self.shown = self.render.clone();
+            if (self.render.width(), self.render.height()) != rsize {
+                self.render = Pixmap::new(rsize.0, rsize.1).expect("a frame size in 1..=MAX_OUTPUT_SIDE");
+            }
+            if (self.shown.width(), self.shown.height()) != size {
+                self.shown = Pixmap::new(size.0, size.1).expect("a frame size in 1..=MAX_OUTPUT_SIDE");
             }
             self.scene.lights.clone_from(&self.state.lights);
             self.renderer.options = self.state.options;
             self.renderer.render_into(&self.scene, &self.state.camera, &mut self.render);
             self.falls_back = !self.state.mode().layers_available(&self.scene.assets);
-            self.drawn = Some((view, size));
+            self.drawn = Some((view, size, rsize));
+            if adaptive {
+                self.scale = adapt_scale(self.scale, t0.elapsed().as_secs_f64() * 1000.0);
+            }
         }
         let overlay = OverlayKey {
             hud: self.state.hud,
@@ -256,7 +280,11 @@ impl Walk {
 
     /// Copies the rendered frame, draws the overlays and converts it for minifb (0RGB).
     fn compose(&mut self) {
-        self.shown.data_mut().copy_from_slice(self.render.data());
+        if (self.render.width(), self.render.height()) == (self.shown.width(), self.shown.height()) {
+            self.shown.data_mut().copy_from_slice(self.render.data());
+        } else {
+            upscale(&self.render, &mut self.shown);
+        }
         let timing = match &self.player {
             Some(_) => Timing::Scripted { frame: self.frame, of: self.limit.unwrap_or(0), dt: SCRIPT_DT },
             None => Timing::Measured(self.times.median()),
@@ -266,6 +294,7 @@ impl Walk {
             state: &self.state,
             stats: self.renderer.stats,
             mode_falls_back: self.falls_back,
+            render_scale: self.render.width() as f64 / self.shown.width() as f64,
             message: self.message.as_ref().map(|m| m.0.as_str()),
         };
         crate::hud::draw_overlays(&mut self.shown, &info);
@@ -308,6 +337,51 @@ impl Walk {
     }
 }
 
+/// Frame time the lower resolution while moving aims at, ms.
+pub const TARGET_MS: f64 = 33.0;
+/// Lowest render scale while moving.
+pub const MIN_SCALE: f64 = 0.25;
+
+/// The next render scale after a moving frame at `scale` took `ms`: the pixel count goes with
+/// the square of the scale, so the scale moves halfway towards `scale·sqrt(TARGET_MS/ms)`;
+/// frame times near the target leave it alone, so it settles instead of hunting.
+pub fn adapt_scale(scale: f64, ms: f64) -> f64 {
+    if !(ms.is_finite() && ms > 0.0) || (0.6 * TARGET_MS..=1.25 * TARGET_MS).contains(&ms) {
+        return scale;
+    }
+    let want = (scale * (TARGET_MS / ms).sqrt()).clamp(MIN_SCALE, 1.0);
+    (0.5 * (scale + want)).clamp(MIN_SCALE, 1.0)
+}
+
+/// Bilinear upscale of the (opaque) `src` to the size of `dst`.
+fn upscale(src: &Pixmap, dst: &mut Pixmap) {
+    let (sw, sh) = (src.width() as usize, src.height() as usize);
+    let (dw, dh) = (dst.width() as usize, dst.height() as usize);
+    let px = src.data();
+    let (fx, fy) = (sw as f32 / dw as f32, sh as f32 / dh as f32);
+    // Per destination column: the two source columns and the weight of the second.
+    let cols: Vec<(usize, usize, f32)> = (0..dw)
+        .map(|x| {
+            let s = ((x as f32 + 0.5) * fx - 0.5).clamp(0.0, (sw - 1) as f32);
+            let x0 = s.floor() as usize;
+            (x0, (x0 + 1).min(sw - 1), s - x0 as f32)
+        })
+        .collect();
+    dst.data_mut().par_chunks_mut(dw * 4).enumerate().for_each(|(y, row)| {
+        let s = ((y as f32 + 0.5) * fy - 0.5).clamp(0.0, (sh - 1) as f32);
+        let y0 = s.floor() as usize;
+        let (y1, wy) = ((y0 + 1).min(sh - 1), s - y0 as f32);
+        let (r0, r1) = (&px[y0 * sw * 4..(y0 + 1) * sw * 4], &px[y1 * sw * 4..(y1 + 1) * sw * 4]);
+        for (out, &(x0, x1, wx)) in row.chunks_exact_mut(4).zip(&cols) {
+            for c in 0..4 {
+                let top = r0[x0 * 4 + c] as f32 * (1.0 - wx) + r0[x1 * 4 + c] as f32 * wx;
+                let bot = r1[x0 * 4 + c] as f32 * (1.0 - wx) + r1[x1 * 4 + c] as f32 * wx;
+                out[c] = (top * (1.0 - wy) + bot * wy + 0.5) as u8;
+            }
+        }
+    });
+}
+
 /// The walkthrough's key for a minifb key.
 fn map_key(k: minifb::Key) -> Option<Key> {
     use minifb::Key as M;
@@ -340,6 +414,7 @@ fn map_key(k: minifb::Key) -> Option<Key> {
         M::H => Key::H,
         M::F1 => Key::F1,
         M::P => Key::P,
+        M::F => Key::F,
         M::Escape => Key::Escape,
         M::Key1 | M::NumPad1 => Key::Digit(1),
         M::Key2 | M::NumPad2 => Key::Digit(2),
@@ -353,4 +428,96 @@ fn map_key(k: minifb::Key) -> Option<Key> {
         M::Key0 | M::NumPad0 => Key::Digit(0),
         _ => return None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adapted_scale_settles_near_the_target_and_stays_in_range() {
+        for full_ms in [10.0, 50.0, 72.0, 400.0, 5000.0] {
+            let mut s = 1.0;
+            for _ in 0..30 {
+                s = adapt_scale(s, full_ms * s * s);
+                assert!((MIN_SCALE..=1.0).contains(&s), "{s}");
+            }
+            let ms = full_ms * s * s;
+            let ok =
+                (0.6 * TARGET_MS..=1.25 * TARGET_MS).contains(&ms) || !(MIN_SCALE + 1e-6..=1.0 - 1e-6).contains(&s);
+            assert!(ok, "full {full_ms} ms: scale {s}, {ms:.1} ms");
+        }
+        assert_eq!(adapt_scale(0.5, f64::NAN), 0.5);
+        assert_eq!(adapt_scale(0.5, 0.0), 0.5);
+    }
+
+    #[test]
+    fn upscale_keeps_flat_colour_and_corners() {
+        let mut src = Pixmap::new(3, 2).unwrap();
+        src.fill(tiny_skia::Color::from_rgba8(10, 200, 30, 255));
+        for (w, h) in [(3, 2), (7, 5), (1, 1), (1280, 3)] {
+            let mut dst = Pixmap::new(w, h).unwrap();
+            upscale(&src, &mut dst);
+            assert!(dst.pixels().iter().all(|p| (p.red(), p.green(), p.blue(), p.alpha()) == (10, 200, 30, 255)));
+        }
+        let mut src = Pixmap::new(2, 1).unwrap();
+        src.data_mut().copy_from_slice(&[0, 0, 0, 255, 200, 200, 200, 255]);
+        let mut dst = Pixmap::new(8, 1).unwrap();
+        upscale(&src, &mut dst);
+        let reds: Vec<u8> = dst.pixels().iter().map(|p| p.red()).collect();
+        assert_eq!((reds[0], reds[7]), (0, 200));
+        assert!(reds.windows(2).all(|w| w[0] <= w[1]), "{reds:?}");
+    }
+
+    #[test]
+    fn every_walk_key_has_a_window_key() {
+        use minifb::Key as M;
+        let all = [
+            M::W,
+            M::A,
+            M::S,
+            M::D,
+            M::Q,
+            M::E,
+            M::Up,
+            M::Down,
+            M::Left,
+            M::Right,
+            M::LeftShift,
+            M::PageUp,
+            M::PageDown,
+            M::Home,
+            M::R,
+            M::M,
+            M::O,
+            M::Tab,
+            M::J,
+            M::L,
+            M::I,
+            M::K,
+            M::Minus,
+            M::Equal,
+            M::U,
+            M::H,
+            M::F1,
+            M::P,
+            M::F,
+            M::Escape,
+            M::Key1,
+            M::Key2,
+            M::Key3,
+            M::Key4,
+            M::Key5,
+            M::Key6,
+            M::Key7,
+            M::Key8,
+            M::Key9,
+            M::Key0,
+        ];
+        let mut mapped: Vec<Key> = all.into_iter().filter_map(map_key).collect();
+        mapped.sort();
+        let mut want = Key::ALL.to_vec();
+        want.sort();
+        assert_eq!(mapped, want);
+    }
 }
