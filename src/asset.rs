@@ -26,6 +26,7 @@ struct SpriteFile {
     albedo: String,
     normal: Option<String>,
     depth: Option<String>,
+    #[serde(default, deserialize_with = "crate::scene::exact_opt")]
     depth_range: Option<[f64; 2]>,
     /// S_res of the paper (§3.1): the shading map has 2·S_res rim components. Default: the
     /// views' width.
@@ -321,6 +322,18 @@ fn load_view(
     let toml_path = dir.join("sprite.toml");
     let name = |p: &str| expand(p, k).map(|n| dir.join(n)).map_err(|m| Error::invalid(&toml_path, m));
     let albedo_path = name(&f.albedo)?;
+    // Bound the whole sprite by view 0's header before any view's pixels are decoded.
+    if let Some((w, h)) = expect.is_none().then(|| png_dimensions(&albedo_path)).flatten() {
+        if w as u64 * h as u64 * f.views as u64 > MAX_TEXELS {
+            return Err(Error::image(
+                &albedo_path,
+                format!(
+                    "is {w}x{h}: {} views of that size are more than the {MAX_TEXELS} texels a sprite may have",
+                    f.views
+                ),
+            ));
+        }
+    }
     let img = decode_png(&albedo_path)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     if let Some((ew, eh)) = expect.filter(|&e| e != (w, h)) {
@@ -346,6 +359,11 @@ fn load_view(
         None => None,
     };
     Ok(View::from_rows(w, h, &albedo, normal.as_deref(), depth.as_deref()))
+}
+
+/// The size a PNG's header claims, without decoding it (`None` if it has no readable header).
+fn png_dimensions(path: &Path) -> Option<(u32, u32)> {
+    image::ImageReader::open(path).ok()?.with_guessed_format().ok()?.into_dimensions().ok()
 }
 
 /// Decodes a PNG with bounds checked before any pixel memory is allocated.

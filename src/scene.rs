@@ -41,6 +41,7 @@ struct SceneFile {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CameraDef {
+    #[serde(deserialize_with = "exact")]
     position: [f64; 2],
     #[serde(default = "default_eye")]
     eye_height: f64,
@@ -87,6 +88,7 @@ struct GroundDef {
     image: Option<String>,
     #[serde(default = "default_tile")]
     tile: f64,
+    #[serde(default, deserialize_with = "exact_opt")]
     color: Option<[f64; 3]>,
 }
 
@@ -113,8 +115,10 @@ fn default_ambient() -> f64 {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct LightDef {
+    #[serde(deserialize_with = "exact")]
     position: [f64; 3],
     intensity: f64,
+    #[serde(default, deserialize_with = "exact_opt")]
     color: Option<[f64; 3]>,
     falloff: Option<String>,
 }
@@ -123,6 +127,7 @@ struct LightDef {
 #[serde(deny_unknown_fields)]
 struct SpriteDef {
     asset: String,
+    #[serde(deserialize_with = "exact")]
     position: [f64; 2],
     #[serde(default)]
     yaw_deg: f64,
@@ -139,10 +144,27 @@ fn one() -> f64 {
 struct GroveDef {
     asset: String,
     count: u64,
+    #[serde(deserialize_with = "exact")]
     area: [f64; 4],
     #[serde(default)]
     seed: u64,
+    #[serde(default, deserialize_with = "exact_opt")]
     scale: Option<[f64; 2]>,
+}
+
+/// `[f64; N]` from a TOML array of exactly N numbers. toml's deserializer leaves the elements
+/// past N unread, so `position = [1.0, 2.0, 3.0]` for an (x, z) pair would silently drop one.
+pub(crate) fn exact<'de, D: serde::Deserializer<'de>, const N: usize>(d: D) -> std::result::Result<[f64; N], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    let n = v.len();
+    v.try_into().map_err(|_| serde::de::Error::invalid_length(n, &format!("an array of {N} numbers").as_str()))
+}
+
+/// `exact` for an optional key (with `#[serde(default)]`).
+pub(crate) fn exact_opt<'de, D: serde::Deserializer<'de>, const N: usize>(
+    d: D,
+) -> std::result::Result<Option<[f64; N]>, D::Error> {
+    exact(d).map(Some)
 }
 
 /// How a light's intensity falls off with distance.

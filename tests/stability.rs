@@ -816,7 +816,6 @@ proptest! {
         c.scene.lights.push(light(start + dir * step));
         let (fa, fc) = (a.render(), c.render());
         let d = max_diff(&fa, &fc);
-        if std::env::var("STAB_DEBUG").is_ok() { eprintln!("LIGHTSTAT {d}"); }
         prop_assert!(d <= 8, "a 1e-3 m light step changed a channel by {}", d);
     }
 
@@ -851,7 +850,6 @@ proptest! {
         let d = diffs(&f0, &f1);
         let mean = d.iter().map(|&v| v as f64).sum::<f64>() / d.len() as f64;
         let big = d.iter().filter(|&&v| v > 8).count();
-        if std::env::var("STAB_DEBUG").is_ok() { eprintln!("CAMSTAT {mean:.4} {big}"); }
         prop_assert!(mean <= 0.5 && big <= 12, "camera step {:?}: mean change {:.3}, {} channels changed by > 8", step, mean, big);
     }
 }
