@@ -228,7 +228,9 @@ impl Walk {
         // view is always drawn at full size. Scripted and recorded runs never scale.
         let moving = self.drawn.as_ref().is_some_and(|d| d.0 != view);
         let adaptive = self.adaptive && moving && self.player.is_none() && self.record.is_none();
-        let scale = if adaptive { self.scale } else { 1.0 };
+        // Huge windows render at most MAX_RENDER_PIXELS and are scaled up.
+        let cap = (MAX_RENDER_PIXELS / (size.0 as f64 * size.1 as f64)).sqrt().min(1.0);
+        let scale = if adaptive { self.scale.min(cap) } else { cap };
         let rsize = (((size.0 as f64 * scale).round() as u32).max(1), ((size.1 as f64 * scale).round() as u32).max(1));
         let rendered = self.drawn.as_ref().is_none_or(|d| d.0 != view || d.1 != size || d.2 != rsize);
         if rendered {
@@ -341,6 +343,8 @@ impl Walk {
 pub const TARGET_MS: f64 = 33.0;
 /// Lowest render scale while moving.
 pub const MIN_SCALE: f64 = 0.25;
+/// Most pixels a frame is rendered with (twice 3840×2160); larger windows get it scaled up.
+pub const MAX_RENDER_PIXELS: f64 = 2.0 * 3840.0 * 2160.0;
 
 /// The next render scale after a moving frame at `scale` took `ms`: the pixel count goes with
 /// the square of the scale, so the scale moves halfway towards `scale·sqrt(TARGET_MS/ms)`;

@@ -6,6 +6,8 @@
 //! and pass, except under CI (the `CI` variable set), where they fail: CI must install `xvfb`
 //! (and `xdotool` for the resize test).
 
+#![cfg(feature = "window")]
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
