@@ -77,7 +77,7 @@ impl Billboard {
         let sx = |p: DVec2| proj.cx + proj.focal * p.x / p.y.max(NEAR);
         let (a, b) = (sx(p0), sx(p1));
         let (lo, hi) = (a.min(b).floor().max(0.0), a.max(b).ceil().min(proj.width as f64));
-        (lo < hi).then(|| (lo as u32, hi as u32))
+        (lo < hi).then_some((lo as u32, hi as u32))
     }
 
     /// Whether the billboard's vertical extent at its nearest depth meets the frame.

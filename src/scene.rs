@@ -566,6 +566,26 @@ impl SplitMix64 {
     }
 }
 
+impl Scene {
+    /// A scene with no sprites, no lights, no textures: sky and plain ground.
+    pub fn empty(width: u32, height: u32) -> Scene {
+        Scene {
+            path: PathBuf::from("<empty>"),
+            camera: CameraStart { position: glam::DVec2::ZERO, eye_height: 1.6, yaw_deg: 0.0, hfov_deg: 70.0 },
+            width,
+            height,
+            panorama: None,
+            ground: None,
+            ground_color: DEFAULT_GROUND,
+            shading: Shading::default(),
+            lights: Vec::new(),
+            assets: Vec::new(),
+            sprites: Vec::new(),
+            notes: Vec::new(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -586,25 +606,5 @@ mod tests {
         assert!(xs.iter().all(|&x| x == b.unit() && (0.0..1.0).contains(&x)));
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         assert!((mean - 0.5).abs() < 0.01);
-    }
-}
-
-impl Scene {
-    /// A scene with no sprites, no lights, no textures: sky and plain ground.
-    pub fn empty(width: u32, height: u32) -> Scene {
-        Scene {
-            path: PathBuf::from("<empty>"),
-            camera: CameraStart { position: glam::DVec2::ZERO, eye_height: 1.6, yaw_deg: 0.0, hfov_deg: 70.0 },
-            width,
-            height,
-            panorama: None,
-            ground: None,
-            ground_color: DEFAULT_GROUND,
-            shading: Shading::default(),
-            lights: Vec::new(),
-            assets: Vec::new(),
-            sprites: Vec::new(),
-            notes: Vec::new(),
-        }
     }
 }

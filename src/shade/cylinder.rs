@@ -224,7 +224,7 @@ mod tests {
             let g = column_geometry(c, 8, 1.0, &f, 16);
             let lm: &LightMap = &maps.lights[0];
             for r in 2..=12 {
-                let t = span_t(r, spans[c].unwrap());
+                let t = span_t(r, Span { y1: 2, y2: 12 });
                 let l = eq5_light(t, lm.upper[g.j], lm.lower[g.j]);
                 let want = eq7_colour(Vec3::splat(0.5), 0.1, Vec3::splat(l.dot(eq6_normal(g.nc, t)).max(0.0)));
                 let got = Vec3::from_array(sh.pixel(&col, r, [0.5, 0.5, 0.5, 1.0]));
