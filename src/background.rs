@@ -285,7 +285,14 @@ impl<'a> PanoColumn<'a> {
         let h = pano.height as f64;
         let v0 = pano.v_of_slope(proj.row_slope(0) / horiz);
         let v1 = pano.v_of_slope(proj.row_slope(1) / horiz);
-        PanoColumn { pano: Some(pano), c0, c1, fu: (x - x0) as f32, y0: (v0 * h - 0.5) as f32, dy: ((v1 - v0) * h) as f32 }
+        PanoColumn {
+            pano: Some(pano),
+            c0,
+            c1,
+            fu: (x - x0) as f32,
+            y0: (v0 * h - 0.5) as f32,
+            dy: ((v1 - v0) * h) as f32,
+        }
     }
 
     #[inline]

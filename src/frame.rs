@@ -415,21 +415,6 @@ fn pack_strip(strip: &[[f32; 4]], h: usize, rows: &mut [&mut [u8]]) {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn mip_level_picks_the_level_just_above_screen_size() {
-        assert_eq!(mip_level(512, 600.0, 10), 0);
-        assert_eq!(mip_level(512, 512.0, 10), 0);
-        assert_eq!(mip_level(512, 255.0, 10), 1);
-        assert_eq!(mip_level(512, 20.0, 10), 4);
-        assert_eq!(mip_level(512, 0.001, 10), 9);
-        assert_eq!(mip_level(512, f64::NAN, 10), 9);
-    }
-}
-
 /// A light of `spritewalk shade`: object frame, white unless a colour is given.
 pub fn object_light(position: Vec3, intensity: f32, color: Vec3) -> ShadeLight {
     ShadeLight { position, intensity, color, inverse_square: false }
@@ -472,4 +457,19 @@ pub fn shade_sprite(
         maps: maps.as_ref(),
     });
     crate::shade::shade_view(&shader, &view)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mip_level_picks_the_level_just_above_screen_size() {
+        assert_eq!(mip_level(512, 600.0, 10), 0);
+        assert_eq!(mip_level(512, 512.0, 10), 0);
+        assert_eq!(mip_level(512, 255.0, 10), 1);
+        assert_eq!(mip_level(512, 20.0, 10), 4);
+        assert_eq!(mip_level(512, 0.001, 10), 9);
+        assert_eq!(mip_level(512, f64::NAN, 10), 9);
+    }
 }
