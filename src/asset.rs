@@ -54,7 +54,10 @@ pub struct View {
     pub height: usize,
     /// Linear RGB + straight coverage alpha, column-major, bottom row first: `c * height + r`.
     pub albedo: Vec<[f32; 4]>,
-    /// Unit normals in the object frame, same layout; zero where uncovered.
+    /// Normals in the object frame, same layout; zero where uncovered. The mean normal over
+    /// the texel: unit where the surface is flat within it, shorter where it turns (the
+    /// bake's layers and the mip levels' coverage-weighted means keep that length, so that
+    /// Lambert shading with it is the texel's mean shading).
     pub normal: Option<Vec<[f32; 3]>>,
     /// Signed distance along −d(φ) from the axis plane, metres (object units), same layout.
     pub depth: Option<Vec<f32>>,
@@ -166,8 +169,8 @@ impl View {
         let a = acc[3] / count;
         out.albedo[o] = if wsum > 0.0 { [acc[0] / wsum, acc[1] / wsum, acc[2] / wsum, a] } else { [0.0; 4] };
         if let Some(nl) = &mut out.normal {
-            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            nl[o] = if len > 0.0 { [n[0] / len, n[1] / len, n[2] / len] } else { [0.0; 3] };
+            // The coverage-weighted mean normal, not renormalised (see `View::normal`).
+            nl[o] = if wsum > 0.0 { [n[0] / wsum, n[1] / wsum, n[2] / wsum] } else { [0.0; 3] };
         }
         if let Some(dl) = &mut out.depth {
             dl[o] = if wsum > 0.0 { d / wsum } else { 0.0 };
@@ -404,7 +407,9 @@ fn load_normals(path: &Path, w: usize, h: usize) -> Result<Vec<[f32; 3]>> {
             if p[3] == 0 {
                 [0.0; 3]
             } else {
-                v.normalize_or_zero().to_array()
+                // The layer's length is kept (mean normals, see `View::normal`); 8-bit codes
+                // of a unit normal may decode a little longer than 1.
+                v.clamp_length_max(1.0).to_array()
             }
         })
         .collect())

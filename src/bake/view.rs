@@ -19,7 +19,9 @@ pub struct ViewLayers {
     pub height: usize,
     /// Linear-light mean albedo of the covered subsamples; alpha = coverage fraction.
     pub albedo: LinearImage,
-    /// Unit object-frame normals (renormalised mean); (0, 0, 0) where uncovered.
+    /// Object-frame normals: the mean of the covered subsamples' unit normals, not
+    /// renormalised — shorter than 1 where the surface turns within the pixel, so that
+    /// Lambert shading with it is the pixel's mean shading; (0, 0, 0) where uncovered.
     pub normal: Vec<[f32; 3]>,
     /// Mean depth −(p·d(φ)) of the covered subsamples; 0 where uncovered.
     pub depth: Vec<f32>,
@@ -163,9 +165,11 @@ fn layer_pixel(samples: &[Sample], total: f64) -> ([f32; 4], [f32; 3], f32) {
     }
     let k = samples.len() as f64;
     let albedo = samples.iter().map(|s| s.albedo).sum::<DVec3>() / k;
-    let nsum = samples.iter().map(|s| s.hit.n).sum::<DVec3>();
-    // Opposite normals could cancel; fall back to the first subsample's normal then.
-    let n = nsum.try_normalize().unwrap_or(samples[0].hit.n);
+    // The mean normal, kept at its length: n̄·l is the mean of the subsamples' n·l wherever
+    // they are all lit (renormalising brightens fluted or bumpy texels). Opposite normals
+    // could cancel; fall back to the first subsample's normal then.
+    let mean = samples.iter().map(|s| s.hit.n).sum::<DVec3>() / k;
+    let n = if mean.length() > 1e-6 { mean } else { samples[0].hit.n };
     let depth = samples.iter().map(|s| s.depth).sum::<f64>() / k;
     let a = albedo.as_vec3();
     ([a.x, a.y, a.z, (k / total) as f32], n.as_vec3().to_array(), depth as f32)

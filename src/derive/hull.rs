@@ -59,14 +59,14 @@ fn derive_view(k: usize, views: &[&View], runs: &[Vec<Vec<Run>>], radius: f32) -
     let tau_ratio = (BLEND * sagitta).clamp(0.005, 0.1);
     let mut normal = vec![[0.0; 3]; w * h];
     let mut depth = vec![0.0; w * h];
-    for r in 0..h {
+    for (r, own_runs) in runs[k].iter().enumerate().take(h) {
         let rows: Vec<&[Run]> = others.iter().map(|o| runs[o.j][r].as_slice()).collect();
         for c in 0..w {
             let i = view.idx(c, r);
             if view.albedo[i][3] <= 0.0 {
                 continue;
             }
-            let Some(own) = run_of(&runs[k][r], c) else { continue };
+            let Some(own) = run_of(own_runs, c) else { continue };
             let x = ((c as f32 + 0.5) / w as f32) * 2.0 * radius - radius;
             let (fallback_n, fallback_d) = circle_normal(own, x, phi_k);
             let (n, d) = match front(x, &others, &rows, radius) {

@@ -212,18 +212,23 @@ pub fn view_runs(view: &View, radius: f32) -> Vec<Vec<Run>> {
                     continue;
                 }
                 let c0 = c;
-                let (mut sum, mut moment) = (0.0f64, 0.0f64);
                 while c < w && view.albedo[view.idx(c, r)][3] > 0.0 {
-                    let a = view.albedo[view.idx(c, r)][3] as f64;
-                    sum += a;
-                    moment += a * (c as f64 + 0.5);
                     c += 1;
                 }
-                // Coverage-weighted centre and total coverage as the width: sub-pixel edges.
-                let (m, half) = (moment / sum, 0.5 * sum);
-                let lo = ((m - half) * px as f64) as f32 - radius;
-                let hi = ((m + half) * px as f64) as f32 - radius;
-                runs.push(Run { c0, c1: c - 1, lo, hi, slo: 0.0, shi: 0.0 });
+                let c1 = c - 1;
+                // Sub-texel ends: an end texel covers the fraction of it that its coverage
+                // is of its inner neighbour's. Relative, because a row that crosses the top
+                // or bottom of a part is partly covered all along, which says where the part
+                // ends in height, not that it is narrower.
+                let a = |c: usize| view.albedo[view.idx(c, r)][3];
+                let (lo, hi) = if c0 == c1 {
+                    (c0 as f32 + 0.5 - 0.5 * a(c0), c0 as f32 + 0.5 + 0.5 * a(c0))
+                } else {
+                    let fl = (a(c0) / a(c0 + 1)).min(1.0);
+                    let fr = (a(c1) / a(c1 - 1)).min(1.0);
+                    (c0 as f32 + 1.0 - fl, c1 as f32 + fr)
+                };
+                runs.push(Run { c0, c1, lo: lo * px - radius, hi: hi * px - radius, slo: 0.0, shi: 0.0 });
             }
             runs
         })

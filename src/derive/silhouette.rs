@@ -38,12 +38,12 @@ pub fn derive_view(view: &View, runs: &[Vec<Run>], yaw: f32, radius: f32) -> (Ve
     let mut depth = vec![0.0; w * h];
     for c in 0..w {
         let x = ((c as f32 + 0.5) / w as f32) * 2.0 * radius - radius;
-        for r in 0..h {
+        for (r, row) in runs.iter().enumerate().take(h) {
             let i = view.idx(c, r);
             if view.albedo[i][3] <= 0.0 {
                 continue;
             }
-            if let Some(run) = run_of(&runs[r], c) {
+            if let Some(run) = run_of(row, c) {
                 let (n, d) = circle_normal(run, x, yaw);
                 normal[i] = n.to_array();
                 depth[i] = d;

@@ -450,11 +450,11 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 
 /// M as a fraction of the width: "2W", "W", "W/4".
 pub fn m_fraction(m: usize, w: usize) -> String {
-    if m >= 2 * w && m % w == 0 {
+    if m >= 2 * w && m.is_multiple_of(w) {
         format!("{}W", m / w)
     } else if m == w {
         "W".into()
-    } else if m < w && w % m == 0 {
+    } else if m < w && w.is_multiple_of(m) {
         format!("W/{}", w / m)
     } else {
         format!("{m}")
@@ -522,7 +522,7 @@ pub fn markdown(cfg: &Config, rows: &[Row], setups: &[Setup], summaries: &[Summa
     let _ = writeln!(
         s,
         "`spritewalk tradeoff{}`: {} objects baked at {} px wide ({} views), {} modes, map resolutions M ∈ {{{}}} \
-         (rim components; M = 2·S_res, the paper's default is 2W), yaws {:?}° ({}), light setups {}, truth \
+         (rim components; M = 2·S_res, the paper's default is 2W), yaws {:?}° (on a reference view: multiples of 22.5°), light setups {}, truth \
          without and with shadows (`bake::render_truth`, {}×{} subsamples, ambient {}). {} rows in {:.0} s.\n",
         if cfg.width < 128 { " --quick" } else { "" },
         cfg.objects.len(),
@@ -531,7 +531,6 @@ pub fn markdown(cfg: &Config, rows: &[Row], setups: &[Setup], summaries: &[Summa
         cfg.modes.len(),
         cfg.map_fractions.iter().map(|&(a, b)| m_fraction(64 * a / b, 64)).collect::<Vec<_>>().join(", "),
         cfg.yaws,
-        "on a reference view: multiples of 22.5°",
         cfg.lights.iter().map(|l| l.name()).collect::<Vec<_>>().join(", "),
         TRUTH_SS,
         TRUTH_SS,
