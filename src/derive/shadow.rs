@@ -27,7 +27,38 @@ pub struct Occupancy {
     g: usize,
     gy: usize,
     cell: f32,
-    occupied: Vec<bool>,
+    /// Per cell (index (y·g + z)·g + x): 0 when occupied, else the Chebyshev distance in
+    /// cells to the nearest occupied cell (capped at 255) — the march skips empty space by it.
+    dist: Vec<u8>,
+}
+
+/// The Chebyshev distance (in cells, capped at 255) of every cell of a g×gy×g grid to the
+/// nearest occupied one: two raster passes over the 26-neighbourhood (exact for L∞).
+fn chebyshev(occupied: &[bool], g: usize, gy: usize) -> Vec<u8> {
+    let mut d: Vec<u8> = occupied.iter().map(|&o| if o { 0 } else { 255 }).collect();
+    let idx = |x: usize, y: usize, z: usize| (y * g + z) * g + x;
+    let mut pass = |forward: bool| {
+        for n in 0..g * g * gy {
+            let n = if forward { n } else { g * g * gy - 1 - n };
+            let (x, z, y) = (n % g, (n / g) % g, n / (g * g));
+            let mut best = d[n];
+            for dy in -1i64..=1 {
+                for dz in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (qx, qy, qz) = (x as i64 + dx, y as i64 + dy, z as i64 + dz);
+                        if qx < 0 || qz < 0 || qy < 0 || qx >= g as i64 || qz >= g as i64 || qy >= gy as i64 {
+                            continue;
+                        }
+                        best = best.min(d[idx(qx as usize, qy as usize, qz as usize)].saturating_add(1));
+                    }
+                }
+            }
+            d[n] = best;
+        }
+    };
+    pass(true);
+    pass(false);
+    d
 }
 
 /// Cells across the grid for views `width` texels wide: half the texel resolution, at most 96.
@@ -62,7 +93,8 @@ impl Occupancy {
             }
             layer
         });
-        Occupancy { radius, height, g, gy, cell, occupied: layers.concat() }
+        let dist = chebyshev(&layers.concat(), g, gy);
+        Occupancy { radius, height, g, gy, cell, dist }
     }
 
     /// The cell size, metres (object units).
@@ -70,24 +102,37 @@ impl Occupancy {
         self.cell
     }
 
+    /// Cells across the grid.
+    pub fn cells(&self) -> usize {
+        self.g
+    }
+
     /// Whether the cell holding `p` is occupied (outside the grid: no).
     #[inline]
     pub fn at(&self, p: Vec3) -> bool {
+        self.free(p) == Some(0)
+    }
+
+    /// The Chebyshev distance in cells from the cell holding `p` to the nearest occupied
+    /// cell (0: occupied), `None` outside the grid.
+    #[inline]
+    pub fn free(&self, p: Vec3) -> Option<u8> {
         let fx = (p.x + self.radius) / self.cell;
         let fz = (p.z + self.radius) / self.cell;
         let fy = p.y / self.cell;
         if !(fx >= 0.0 && fz >= 0.0 && fy >= 0.0) {
-            return false;
+            return None;
         }
         let (ix, iy, iz) = (fx as usize, fy as usize, fz as usize);
         if ix >= self.g || iz >= self.g || iy >= self.gy {
-            return false;
+            return None;
         }
-        self.occupied[(iy * self.g + iz) * self.g + ix]
+        Some(self.dist[(iy * self.g + iz) * self.g + ix])
     }
 
     /// Whether the segment from `from` to `to` (object frame) crosses an occupied cell,
-    /// sampled every half cell within the grid's box.
+    /// sampled at least every ¾ cell within the grid's box; where the nearest occupied cell is
+    /// d cells away, the next (d − 1) cells are skipped.
     pub fn blocked(&self, from: Vec3, to: Vec3) -> bool {
         let seg = to - from;
         let len = seg.length();
@@ -111,13 +156,14 @@ impl Occupancy {
             t0 = t0.max(ta.min(tb));
             t1 = t1.min(ta.max(tb));
         }
-        let step = 0.5 * self.cell;
+        let step = 0.75 * self.cell;
         let mut t = t0;
         while t <= t1 {
-            if self.at(from + dir * t) {
-                return true;
+            match self.free(from + dir * t) {
+                Some(0) => return true,
+                Some(d) => t += step.max((d as f32 - 1.0) * self.cell),
+                None => t += step,
             }
-            t += step;
         }
         false
     }
@@ -175,6 +221,12 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
     let object_lights: Vec<Vec3> = lights.iter().map(|l| to_object(l.position)).collect();
     let (w, h) = (view.width, view.height);
     let mut albedo = view.albedo.clone();
+    // Visibility is found once per light and block of `stride`² texels (a block is at most
+    // a voxel wide), by the first texel of the block that faces the light: 0 unknown,
+    // 1 lit, 2 shadowed.
+    let stride = (w / occ.cells()).max(1);
+    let (bw, bh) = (w.div_ceil(stride), h.div_ceil(stride));
+    let mut seen = vec![0u8; bw * bh * lights.len()];
     for c in 0..w {
         let Some(span) = view.spans[c] else { continue };
         let base = facing.t * (((c as f32 + 0.5) / w as f32) * 2.0 * radius - radius);
@@ -188,10 +240,18 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
             let n = rotate_yaw(n_obj, sy, cy);
             let p = base + Vec3::Y * ((r as f32 + 0.5) / h as f32 * height) - facing.n * (depths[i] * scale);
             let from = to_object(p) + n_obj * offset;
+            let block = ((c / stride) * bh + r / stride) * lights.len();
             let mut lit = Vec3::ZERO;
-            for (l, &lo) in lights.iter().zip(&object_lights) {
+            for (li, (l, &lo)) in lights.iter().zip(&object_lights).enumerate() {
                 let d = l.vector_at(p).dot(n);
-                if d > 0.0 && !occ.blocked(from, lo) {
+                if d <= 0.0 {
+                    continue;
+                }
+                let v = &mut seen[block + li];
+                if *v == 0 {
+                    *v = if occ.blocked(from, lo) { 2 } else { 1 };
+                }
+                if *v == 1 {
                     lit += l.color * d;
                 }
             }
@@ -210,7 +270,7 @@ mod tests {
         // 4×4 cells across, 4 up; one occupied cell in the middle of layer 1.
         let mut occupied = vec![false; 64];
         occupied[(16) + 4 + 1] = true; // iy = 1, iz = 1, ix = 1
-        Occupancy { radius: 1.0, height: 2.0, g: 4, gy: 4, cell: 0.5, occupied }
+        Occupancy { radius: 1.0, height: 2.0, g: 4, gy: 4, cell: 0.5, dist: chebyshev(&occupied, 4, 4) }
     }
 
     #[test]
@@ -226,5 +286,39 @@ mod tests {
         assert!(!o.blocked(Vec3::new(0.25, 0.75, 0.9), Vec3::new(0.25, 0.75, -0.9)));
         assert!(o.blocked(Vec3::new(-0.25, 0.75, 5.0), Vec3::new(-0.25, 0.75, -5.0)));
         assert!(!o.blocked(Vec3::ZERO, Vec3::ZERO));
+        // Distances: the occupied cell 0, its neighbours 1, the far corner 2.
+        assert_eq!(o.free(Vec3::new(-0.25, 0.75, -0.25)), Some(0));
+        assert_eq!(o.free(Vec3::new(0.25, 1.25, 0.25)), Some(1));
+        assert_eq!(o.free(Vec3::new(0.75, 1.75, 0.75)), Some(2));
+        assert_eq!(o.free(Vec3::new(0.75, 5.0, 0.75)), None);
+    }
+
+    #[test]
+    fn skipping_finds_what_stepping_finds() {
+        // A random-ish grid: the skipping march agrees with a plain march every ¼ cell.
+        let (g, gy) = (12, 10);
+        let occupied: Vec<bool> = (0..g * g * gy).map(|i| (i * 7919 + 13) % 97 < 4).collect();
+        let o =
+            Occupancy { radius: 1.0, height: 10.0 / 6.0, g, gy, cell: 2.0 / 12.0, dist: chebyshev(&occupied, g, gy) };
+        let mut rng = crate::scene::SplitMix64(5);
+        let mut p =
+            || Vec3::new(rng.unit() as f32 * 2.0 - 1.0, rng.unit() as f32 * 1.66, rng.unit() as f32 * 2.0 - 1.0);
+        // The same march without skipping (¾-cell steps from the segment's start).
+        let stepped = |a: Vec3, b: Vec3| {
+            let (len, step) = ((b - a).length(), 0.75 * o.cell);
+            (0..).map(|i| i as f32 * step).take_while(|&t| t <= len).any(|t| o.at(a + (b - a) * (t / len)))
+        };
+        let (mut hits, mut missed, mut missed_stepping) = (0, 0, 0);
+        for _ in 0..400 {
+            let (a, b) = (p(), p());
+            let plain = (0..=400).any(|i| o.at(a + (b - a) * (i as f32 / 400.0)));
+            let skipping = o.blocked(a, b);
+            assert!(plain || !skipping, "{a} {b}");
+            hits += plain as usize;
+            missed += (plain && !skipping) as usize;
+            missed_stepping += (plain && !stepped(a, b)) as usize;
+        }
+        // Steps of ¾ cell cut corners of isolated cells; skipping adds (almost) no misses.
+        assert!(hits > 30 && missed <= missed_stepping + hits / 20, "{missed} vs {missed_stepping} of {hits}");
     }
 }

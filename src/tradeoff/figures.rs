@@ -193,7 +193,7 @@ pub fn normal_error_deg(a: &SpriteAsset, b: &SpriteAsset) -> f64 {
         let (Some(na), Some(nb)) = (&va.normal, &vb.normal) else { continue };
         for i in 0..va.albedo.len() {
             if va.albedo[i][3] >= 0.5 {
-                let (x, y) = (Vec3::from_array(na[i]), Vec3::from_array(nb[i]));
+                let (x, y) = (Vec3::from_array(na[i]).normalize_or_zero(), Vec3::from_array(nb[i]).normalize_or_zero());
                 sum += x.dot(y).clamp(-1.0, 1.0).acos().to_degrees() as f64;
                 n += 1;
             }

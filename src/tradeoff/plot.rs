@@ -200,10 +200,26 @@ pub fn plot_summaries(summaries: &[Summary], path: &Path) -> Result<()> {
     let fp: Vec<(f32, f32)> = front.iter().map(|&i| (px(pts[i].0), py(pts[i].1))).collect();
     line(&mut pm, &fp, black, 1.5, Some(vec![6.0, 4.0]));
     for s in summaries.iter().filter(|s| finite(s.ms) && finite(s.rmse)) {
-        let (x, y) = (px(s.ms), py(s.rmse));
-        marker(&mut pm, s.mode, x, y, 5.0);
-        if s.m.is_some() {
-            text(&mut pm, x as i32 + 8, y as i32 + 4, &format!("M={}", s.m_label), 1, mode_color(s.mode));
+        marker(&mut pm, s.mode, px(s.ms), py(s.rmse), 6.0);
+    }
+    // Map modes: the resolutions' labels, or one label when their points coincide.
+    for mode in Mode::ALL {
+        let mut pts: Vec<(usize, &str, f32, f32)> = summaries
+            .iter()
+            .filter(|s| s.mode == mode && s.m.is_some() && finite(s.ms) && finite(s.rmse))
+            .map(|s| (s.m.unwrap_or(0), s.m_label.as_str(), px(s.ms), py(s.rmse)))
+            .collect();
+        pts.sort_by_key(|p| p.0);
+        let (Some(first), Some(last)) = (pts.first(), pts.last()) else { continue };
+        let spread = pts.iter().map(|p| (p.2 - first.2).abs().max((p.3 - first.3).abs())).fold(0.0, f32::max);
+        let dy = if mode == Mode::CylinderLiteral { 12 } else { -12 };
+        if spread < 24.0 {
+            let label = if pts.len() > 1 { format!("M={}..{}", first.1, last.1) } else { format!("M={}", first.1) };
+            text(&mut pm, first.2 as i32 + 10, first.3 as i32 + dy - 4, &label, 1, mode_color(mode));
+        } else {
+            for p in &pts {
+                text(&mut pm, p.2 as i32 + 10, p.3 as i32 - 4, &format!("M={}", p.1), 1, mode_color(mode));
+            }
         }
     }
     // Legend.
