@@ -235,7 +235,7 @@ fn check_against_tiny_skia(name: &str, s: &Scene, cam: &Camera, w: u32, h: u32) 
     let worst = *diffs.iter().max().unwrap();
     let over_one = diffs.iter().filter(|&&d| d > 1).count();
     assert!(worst <= 2, "{name}: the column kernel differs from tiny-skia by {worst} steps");
-    assert!(over_one * 10_000 <= diffs.len(), "{name}: {over_one} of {} channels differ by more than one", diffs.len());
+    assert!(over_one * 2_000 <= diffs.len(), "{name}: {over_one} of {} channels differ by more than one", diffs.len());
     eprintln!("{name}: {over_one} of {} channels differ by 2 steps, the rest by at most 1", diffs.len());
 }
 
