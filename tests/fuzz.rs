@@ -299,25 +299,125 @@ const TOKENS: &[&str] = &[
 
 #[derive(Clone, Debug)]
 enum Op {
-    Flip { at: usize, bit: u8 },
-    Set { at: usize, byte: u8 },
-    Insert { at: usize, bytes: Vec<u8> },
-    Token { at: usize, token: &'static str, replace: usize },
-    Delete { at: usize, len: usize },
-    Duplicate { at: usize, len: usize, to: usize },
-    Truncate { at: usize },
+    Flip {
+        at: usize,
+        bit: u8,
+    },
+    Set {
+        at: usize,
+        byte: u8,
+    },
+    Insert {
+        at: usize,
+        bytes: Vec<u8>,
+    },
+    Token {
+        at: usize,
+        token: &'static str,
+        replace: usize,
+    },
+    Delete {
+        at: usize,
+        len: usize,
+    },
+    Duplicate {
+        at: usize,
+        len: usize,
+        to: usize,
+    },
+    Truncate {
+        at: usize,
+    },
+    /// Replaces the `n`-th number literal (mod their count) with a token: keeps the TOML valid
+    /// more often, so that the range checks and the renderer see extreme values.
+    Number {
+        n: usize,
+        token: &'static str,
+    },
+}
+
+/// Values for `Op::Number`: bounds, just past them, and extremes.
+const NUMBERS: &[&str] = &[
+    "0",
+    "-0.0",
+    "1",
+    "-1",
+    "0.001",
+    "1e-3",
+    "0.00099",
+    "1e-6",
+    "1e-7",
+    "1e-300",
+    "5e-324",
+    "1e6",
+    "-1e6",
+    "1e9",
+    "-1e9",
+    "1.0000001e9",
+    "1e10",
+    "1e308",
+    "-1e308",
+    "1.0",
+    "179.0",
+    "179.0001",
+    "0.999",
+    "1000.0",
+    "1000.1",
+    "16384",
+    "16385",
+    "1024",
+    "1025",
+    "65536",
+    "2000000",
+    "2000001",
+    "nan",
+    "inf",
+    "-inf",
+    "4294967295",
+    "4294967296",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "0.5",
+    "3",
+];
+
+/// A byte, mostly printable ASCII (else most texts stop at the UTF-8 check).
+fn byte() -> impl Strategy<Value = u8> {
+    prop_oneof![4 => 0x20..0x7fu8, 1 => Just(b'\n'), 1 => any::<u8>()]
 }
 
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
-        3 => (any::<usize>(), 0..8u8).prop_map(|(at, bit)| Op::Flip { at, bit }),
-        2 => (any::<usize>(), any::<u8>()).prop_map(|(at, byte)| Op::Set { at, byte }),
-        1 => (any::<usize>(), prop::collection::vec(any::<u8>(), 1..8)).prop_map(|(at, bytes)| Op::Insert { at, bytes }),
+        3 => (any::<usize>(), prop_oneof![6 => 0..7u8, 1 => Just(7u8)]).prop_map(|(at, bit)| Op::Flip { at, bit }),
+        2 => (any::<usize>(), byte()).prop_map(|(at, byte)| Op::Set { at, byte }),
+        1 => (any::<usize>(), prop::collection::vec(byte(), 1..8)).prop_map(|(at, bytes)| Op::Insert { at, bytes }),
         4 => (any::<usize>(), prop::sample::select(TOKENS), 0..12usize).prop_map(|(at, token, replace)| Op::Token { at, token, replace }),
         2 => (any::<usize>(), 1..40usize).prop_map(|(at, len)| Op::Delete { at, len }),
         1 => (any::<usize>(), 1..200usize, any::<usize>()).prop_map(|(at, len, to)| Op::Duplicate { at, len, to }),
         1 => any::<usize>().prop_map(|at| Op::Truncate { at }),
+        6 => (any::<usize>(), prop::sample::select(NUMBERS)).prop_map(|(n, token)| Op::Number { n, token }),
     ]
+}
+
+/// Byte ranges of the number literals of a TOML text (a digit or a sign and what follows).
+fn numbers(data: &[u8]) -> Vec<std::ops::Range<usize>> {
+    let num = |b: u8| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'+' | b'-' | b'_');
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < data.len() {
+        let starts = data[i].is_ascii_digit()
+            || (matches!(data[i], b'-' | b'+') && data.get(i + 1).is_some_and(u8::is_ascii_digit));
+        if starts && (i == 0 || !data[i - 1].is_ascii_alphanumeric() && data[i - 1] != b'_') {
+            let start = i;
+            while i < data.len() && num(data[i]) {
+                i += 1;
+            }
+            out.push(start..i);
+        } else {
+            i += 1;
+        }
+    }
+    out
 }
 
 fn apply(data: &mut Vec<u8>, op: &Op) {
@@ -347,6 +447,12 @@ fn apply(data: &mut Vec<u8>, op: &Op) {
             data.splice(q..q, chunk);
         }
         Op::Truncate { at } => data.truncate(pos(*at)),
+        Op::Number { n, token } => {
+            let ns = numbers(data);
+            if !ns.is_empty() {
+                data.splice(ns[n % ns.len()].clone(), token.bytes());
+            }
+        }
     }
 }
 
@@ -482,7 +588,7 @@ fn ihdr(w: u32, h: u32, depth: u8, colour: u8) -> Vec<u8> {
 // Properties.
 
 proptest! {
-    #![proptest_config(config(512))]
+    #![proptest_config(config(2000))]
 
     /// Arbitrary bytes as the scene file: an error, never a panic.
     #[test]
@@ -495,7 +601,7 @@ proptest! {
 
     /// The valid scene mutated: loads or gives an error, never panics; what loads renders.
     #[test]
-    fn mutated_scenes_never_panic(ops in prop::collection::vec(op(), 1..8)) {
+    fn mutated_scenes_never_panic(ops in prop::collection::vec(op(), 1..4)) {
         static SITE: OnceLock<Site> = OnceLock::new();
         let s = SITE.get_or_init(|| Site::new("scene-mutated"));
         let mut text = SCENE.as_bytes().to_vec();
@@ -508,7 +614,7 @@ proptest! {
     /// The sprite's `sprite.toml` mutated, or arbitrary bytes: never a panic.
     #[test]
     fn mutated_sprite_files_never_panic(
-        ops in prop::collection::vec(op(), 1..8),
+        ops in prop::collection::vec(op(), 1..4),
         random in prop::option::weighted(0.2, prop::collection::vec(any::<u8>(), 0..1024)),
     ) {
         static SITE: OnceLock<Site> = OnceLock::new();
@@ -544,6 +650,64 @@ proptest! {
         }
         let _loaded_or_refused = s.check(target, &data)?;
     }
+}
+
+proptest! {
+    #![proptest_config(config(300))]
+
+    /// Valid PNGs of every pixel format the PNG encoder writes (grey, grey+alpha, RGB, RGBA; 8
+    /// and 16 bits), degenerate sizes (1×1, one row or column up to 8192 long) and coverage
+    /// (all transparent, all opaque, random) as the ground, the panorama or a one-view sprite's
+    /// albedo: they load, and the scene renders an opaque frame.
+    #[test]
+    fn degenerate_valid_pngs_load_and_render(
+        target in prop::sample::select(vec![Target::Ground, Target::Panorama, Target::Albedo]),
+        format in 0..8u8,
+        size in prop_oneof![
+            Just((1u32, 1u32)), Just((1, 300)), Just((300, 1)), Just((2, 2)), Just((8192, 1)), Just((1, 8192)),
+            (1..40u32, 1..40u32),
+        ],
+        alpha in prop_oneof![Just(Some(0u8)), Just(Some(255u8)), Just(None)],
+        seed in any::<u64>(),
+    ) {
+        static SITE: OnceLock<Site> = OnceLock::new();
+        let s = SITE.get_or_init(|| Site::new("png-valid"));
+        let png = weird_png(format, size, alpha, seed);
+        let sprite_toml = s.target(Target::SpriteToml);
+        let original = std::fs::read(&sprite_toml).unwrap();
+        if target == Target::Albedo {
+            // One view without layers: the view's size is free.
+            std::fs::write(&sprite_toml, "radius = 0.5\nheight = 2.0\nviews = 1\nalbedo = \"albedo_{k:02}.png\"\n").unwrap();
+        }
+        let r = s.check(target, &png);
+        std::fs::write(&sprite_toml, original).unwrap();
+        let r = r?;
+        prop_assert!(r.is_ok(), "a valid {}x{} PNG (format {}) as {} was refused: {:?}", size.0, size.1, format, target.file(), r);
+    }
+}
+
+/// A PNG of `size` in pixel format `format` (0..8: L8, La8, Rgb8, Rgba8, L16, La16, Rgb16,
+/// Rgba16), pseudo-random colours, alpha all `a` or random.
+fn weird_png(format: u8, (w, h): (u32, u32), alpha: Option<u8>, seed: u64) -> Vec<u8> {
+    let mut rng = spritewalk::scene::SplitMix64(seed);
+    let base = image::RgbaImage::from_fn(w, h, |_, _| {
+        let v = rng.next_u64().to_le_bytes();
+        image::Rgba([v[0], v[1], v[2], alpha.unwrap_or(v[3])])
+    });
+    let img = image::DynamicImage::ImageRgba8(base);
+    let img = match format {
+        0 => image::DynamicImage::ImageLuma8(img.to_luma8()),
+        1 => image::DynamicImage::ImageLumaA8(img.to_luma_alpha8()),
+        2 => image::DynamicImage::ImageRgb8(img.to_rgb8()),
+        3 => img,
+        4 => image::DynamicImage::ImageLuma16(img.to_luma16()),
+        5 => image::DynamicImage::ImageLumaA16(img.to_luma_alpha16()),
+        6 => image::DynamicImage::ImageRgb16(img.to_rgb16()),
+        _ => image::DynamicImage::ImageRgba16(img.to_rgba16()),
+    };
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    out.into_inner()
 }
 
 // ---------------------------------------------------------------------------------------------

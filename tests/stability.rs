@@ -26,6 +26,7 @@ use spritewalk::frame::{mip_level, relative_lights, shade_sprite, Renderer};
 use spritewalk::morph::Between;
 use spritewalk::scene::{Falloff, Light, Scene, Shading, SpriteInstance};
 use spritewalk::shade::basic::rotate_yaw;
+use spritewalk::shade::cylinder::column_geometry;
 use spritewalk::shade::support::{rim_components, rim_points};
 use spritewalk::shade::{Facing, Mode, ShadeLight, SupportMaps};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
@@ -145,7 +146,14 @@ fn config(cases: u32) -> ProptestConfig {
         Err(_) => RngSeed::Fixed(0x5717_ab1e),
     };
     let cases = std::env::var("STABILITY_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(cases);
-    ProptestConfig { cases, rng_seed, failure_persistence: None, max_shrink_iters: 512, ..ProptestConfig::default() }
+    ProptestConfig {
+        cases,
+        rng_seed,
+        failure_persistence: None,
+        max_shrink_iters: 512,
+        max_global_rejects: cases.max(1024),
+        ..ProptestConfig::default()
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -457,6 +465,48 @@ fn max_diff(a: &Pixmap, b: &Pixmap) -> u8 {
     diffs(a, b).into_iter().max().unwrap_or(0)
 }
 
+/// Pixels of `b` that differ by more than `tol` in some channel from `a` at the same pixel and
+/// at each of its 8 neighbours: what a sub-pixel displacement of `a` does not explain.
+fn unexplained(a: &Pixmap, b: &Pixmap, tol: u8) -> Vec<(u32, u32)> {
+    let (w, h) = (a.width() as i64, a.height() as i64);
+    let px = |pm: &Pixmap, x: i64, y: i64| {
+        let i = 4 * (y * w + x) as usize;
+        <[u8; 4]>::try_from(&pm.data()[i..i + 4]).unwrap()
+    };
+    let close = |p: [u8; 4], q: [u8; 4]| p.iter().zip(q).all(|(u, v)| u.abs_diff(v) <= tol);
+    let mut out = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let q = px(b, x, y);
+            let near = (-1..=1).any(|dy| {
+                (-1..=1).any(|dx| {
+                    let (nx, ny) = (x + dx, y + dy);
+                    (0..w).contains(&nx) && (0..h).contains(&ny) && close(px(a, nx, ny), q)
+                })
+            });
+            if !near {
+                out.push((x as u32, y as u32));
+            }
+        }
+    }
+    out
+}
+
+/// How many of `pixels` are left after removing the two rows or columns holding most of them.
+fn off_two_lines(pixels: &[(u32, u32)]) -> usize {
+    let mut left: Vec<(u32, u32)> = pixels.to_vec();
+    for _ in 0..2 {
+        let mut lines: std::collections::BTreeMap<(bool, u32), usize> = Default::default();
+        for &(x, y) in &left {
+            *lines.entry((false, x)).or_default() += 1;
+            *lines.entry((true, y)).or_default() += 1;
+        }
+        let Some((&(row, at), _)) = lines.iter().max_by_key(|(_, &n)| n) else { break };
+        left.retain(|&(x, y)| if row { y != at } else { x != at });
+    }
+    left.len()
+}
+
 /// The lights of a sprite in its object frame at scale 1 (what `shade_sprite` takes).
 fn object_lights(scene: &Scene, s: &SpriteInstance) -> Vec<ShadeLight> {
     let (sin, cos) = (-s.yaw as f32).sin_cos();
@@ -470,7 +520,7 @@ fn object_lights(scene: &Scene, s: &SpriteInstance) -> Vec<ShadeLight> {
 // Properties.
 
 proptest! {
-    #![proptest_config(config(160))]
+    #![proptest_config(config(4096))]
 
     /// Random scenes with the degenerate cases drawn often: the frame is opaque and the same
     /// from a fresh and a warm renderer; lights of intensity 0 change no byte; every mode's
@@ -504,14 +554,14 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(config(128))]
+    #![proptest_config(config(2048))]
 
     /// One renderer drawing a scene and then the scene changed (sprites moved and given other
     /// assets, other lights, mode, camera and size) draws what a fresh renderer draws: its
     /// caches (support maps per sprite and mip level, buffers) never go stale.
     #[test]
     fn a_warm_renderer_draws_what_a_fresh_one_draws(
-        first in any_case(),
+        first in prop_oneof![any_case(), calm_case(Mode::ALL.to_vec())],
         assets in prop::collection::vec(0..ASSETS, 7),
         moves in prop::collection::vec(prop_oneof![Just(DVec2::ZERO), (-1.0..1.0f64, -1.0..1.0f64).prop_map(|(x, z)| DVec2::new(x, z))], 7),
         lights in prop_oneof![Just(None), light_count().prop_flat_map(|n| prop::collection::vec(light_spec(), n)).prop_map(Some)],
@@ -574,7 +624,7 @@ fn object_light() -> impl Strategy<Value = (ObjectLight, f32, [f32; 3], bool)> {
 }
 
 proptest! {
-    #![proptest_config(config(256))]
+    #![proptest_config(config(4096))]
 
     /// The shading model alone, lights at exactly the points where a light vector is 0/0 or
     /// E/0 (rim components, the centre, texel points), with denormal offsets and 1e9
@@ -718,6 +768,13 @@ fn calm_case(modes: Vec<Mode>) -> impl Strategy<Value = Case> {
         })
 }
 
+/// The modes whose shading is continuous in the light position: all but `cylinder-literal`
+/// (its sub-space test jumps when a light crosses the axis) and `hull-shadow` (a moving light
+/// moves shadow edges: true visibility changes).
+fn continuous_modes() -> Vec<Mode> {
+    Mode::ALL.into_iter().filter(|m| !matches!(m, Mode::CylinderLiteral | Mode::HullShadow)).collect()
+}
+
 /// The light that moves, and its step.
 #[derive(Clone, Debug)]
 enum Mover {
@@ -744,10 +801,11 @@ enum Step {
 }
 
 /// What a camera step may legitimately change at once: for each sprite, whether it is drawn,
-/// its reference view, its mip level; and the drawing order.
-fn visibility_key(scene: &Scene, camera: &Camera) -> Vec<(usize, usize, usize)> {
+/// its reference view, its mip level, the rim component of each image column; and the
+/// drawing order.
+fn visibility_key(scene: &Scene, camera: &Camera) -> Vec<(usize, usize, usize, Vec<usize>)> {
     let proj = camera.projection(scene.width, scene.height);
-    let mut key: Vec<(f64, usize, usize, usize)> = scene
+    let mut key: Vec<(f64, usize, usize, usize, Vec<usize>)> = scene
         .sprites
         .iter()
         .enumerate()
@@ -755,24 +813,28 @@ fn visibility_key(scene: &Scene, camera: &Camera) -> Vec<(usize, usize, usize)> 
             let a = &scene.assets[s.asset];
             let bb = Billboard::new(&proj, s.position, a.radius as f64 * s.scale, a.height as f64 * s.scale, true)?;
             let level = mip_level(a.size().1, bb.screen_height(&proj), a.views[0].len());
-            Some((bb.depth, id, Between::of(bb.yaw - s.yaw, a.view_count()).nearest(), level))
+            let view = Between::of(bb.yaw - s.yaw, a.view_count()).nearest();
+            let width = a.views[view][level.min(a.views[view].len() - 1)].width;
+            let m = rim_components((a.map_resolution >> level).max(1));
+            let facing = Facing::from_yaw(bb.yaw as f32);
+            let rims = (0..width).map(|c| column_geometry(c, width, bb.radius as f32, &facing, m).j).collect();
+            Some((bb.depth, id, view, level, rims))
         })
         .collect();
     key.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    key.into_iter().map(|(_, id, view, level)| (id, view, level)).collect()
+    key.into_iter().map(|(_, id, view, level, rims)| (id, view, level, rims)).collect()
 }
 
 proptest! {
-    #![proptest_config(config(96))]
+    #![proptest_config(config(2048))]
 
     /// Moving one light by 1e-3 m, at least 0.6 m from every support (2.5 m for inverse-square
     /// lights), changes no channel by more than 8 of 255 — also when it crosses a sprite's axis
-    /// straight overhead (where the literal sub-space test jumps, so `cylinder-literal` is not
-    /// part of this property). Bound: |Δ(l·N)| ≤ E·δ/d = 1.7e-3, times the sRGB slope 12.92 at
+    /// straight overhead (where the literal sub-space test jumps; see `continuous_modes`). Bound: |Δ(l·N)| ≤ E·δ/d = 1.7e-3, times the sRGB slope 12.92 at
     /// most: 5.6 steps, plus rounding.
     #[test]
     fn a_small_light_step_changes_the_frame_a_little(
-        case in calm_case(vec![Mode::Unshaded, Mode::Flat, Mode::Cylinder, Mode::NormalMap]),
+        case in calm_case(continuous_modes()),
         mover in prop_oneof![
             3 => (-10.0..10.0f64, -1.0..8.0f64, -3.0..18.0f64).prop_map(|(x, y, z)| Mover::Free(DVec3::new(x, y, z))),
             1 => (0.6..5.0f64).prop_map(|dy| Mover::AcrossAxis { dy }),
@@ -820,17 +882,29 @@ proptest! {
     }
 
     /// Moving the camera by 1e-4 m or turning it by 1e-5 rad changes the frame by a small
-    /// amount, unless a sprite appears or disappears, switches reference view or mip level, or
-    /// two sprites swap order (true visibility changes, skipped). With nearest sampling a
-    /// texel boundary may cross a pixel centre, so single pixels may change a lot: the metric
-    /// is the mean change and the number of channels changing by more than 8.
+    /// amount, unless a sprite appears or disappears, switches reference view or mip level,
+    /// an image column switches rim component (the paper's maps are discrete in j), or two
+    /// sprites swap order (true visibility changes, skipped). With nearest sampling a texel
+    /// boundary may cross pixel centres — a whole row or column of them when a sprite is
+    /// magnified, texels never shown before when it is minified — so the measure is where the
+    /// frame changes, not by how much: the pixels that are not within 8 of the other frame at
+    /// the same pixel or one of its 8 neighbours lie on at most two rows or columns, but for
+    /// two strays.
     #[test]
     fn a_small_camera_step_changes_the_frame_a_little(
         case in calm_case(Mode::ALL.to_vec()),
         step in prop_oneof![(0.0..TAU).prop_map(Step::Move), prop_oneof![Just(-1.0), Just(1.0)].prop_map(Step::Turn)],
         morph in any::<bool>(),
     ) {
-        let b = case.build();
+        let mut b = case.build();
+        // Lights where shading is Lipschitz in the facing: 0.6 m clear of the supports, E ≤ 2
+        // (a light on a rim with E = 1e6 turns a 1e-5 rad change of facing into a jump).
+        let scene = b.scene.clone();
+        for l in &mut b.scene.lights {
+            l.position = lift_clear(&scene, l.position, 0.6);
+            l.intensity = l.intensity.min(2.0);
+            l.color = l.color.min(Vec3::ONE);
+        }
         let mut moved = b.camera;
         match step {
             Step::Move(a) => moved.position += DVec2::new(a.cos(), a.sin()) * 1e-4,
@@ -847,10 +921,14 @@ proptest! {
             r.render(&b.scene, cam, 48, 32)
         };
         let (f0, f1) = (render(&b.camera), render(&moved));
-        let d = diffs(&f0, &f1);
-        let mean = d.iter().map(|&v| v as f64).sum::<f64>() / d.len() as f64;
-        let big = d.iter().filter(|&&v| v > 8).count();
-        prop_assert!(mean <= 0.5 && big <= 12, "camera step {:?}: mean change {:.3}, {} channels changed by > 8", step, mean, big);
+        let (a, c) = (unexplained(&f0, &f1, 8), unexplained(&f1, &f0, 8));
+        prop_assert!(
+            off_two_lines(&a).max(off_two_lines(&c)) <= 2,
+            "camera step {:?}: pixels {:?} / {:?} are not a neighbour's value of the other frame",
+            step,
+            a,
+            c
+        );
     }
 }
 
@@ -904,7 +982,10 @@ fn shiftable_case() -> impl Strategy<Value = Case> {
                 }),
             0..6,
         ),
-        prop::sample::select(Mode::ALL.to_vec()),
+        // Not `cylinder-literal`: its sub-space test jumps where (I − axis)·N_j changes sign,
+        // and a light exactly on such a plane (a light at the eye of a camera placed on a rim
+        // normal, say) is moved off it by the shift's rounding.
+        prop::sample::select(Mode::ALL.into_iter().filter(|&m| m != Mode::CylinderLiteral).collect::<Vec<_>>()),
         0.0..0.5f32,
         prop_oneof![Just(4.0), Just(1.7), 0.25..8.0f64],
         any::<bool>(),
@@ -924,7 +1005,7 @@ fn shiftable_case() -> impl Strategy<Value = Case> {
 }
 
 proptest! {
-    #![proptest_config(config(96))]
+    #![proptest_config(config(2048))]
 
     /// The same scene shifted by a whole number of ground tiles close to ±1e6 m (and ±1e9 m,
     /// the largest coordinate a scene file may hold) in x and z — camera, sprites and lights —
@@ -946,6 +1027,12 @@ proptest! {
             let d = (b.camera.position - s.position).length();
             prop_assume!(d == 0.0 || d > 1e-3);
         }
+        // Sprites at the same depth (within rounding at 1e6: 1e-10 m) are drawn in an order
+        // that the rounding decides: skip such ties.
+        let mut depths: Vec<f64> =
+            b.scene.sprites.iter().map(|s| (s.position - b.camera.position).dot(b.camera.forward())).collect();
+        depths.sort_by(f64::total_cmp);
+        prop_assume!(depths.windows(2).all(|w| w[1] - w[0] > 1e-6));
         // The texture repeats every `tile` metres as the renderer stores it (f32).
         let tile = case.tile.unwrap() as f32 as f64;
         let shift = DVec2::new(signs.0 * (far / tile).round() * tile, signs.1 * (far / tile).round() * tile);
@@ -1179,4 +1266,48 @@ fn a_sprite_given_another_asset_gets_new_maps() {
         let warm = r.render(&b.scene, &b.camera, 48, 32);
         assert!(warm.data() == b.render().data(), "asset {from} then {to}: stale maps");
     }
+}
+
+/// `assets/scenes/stress.toml` (the full stress timedemo, docs/robustness.md) loads with what it
+/// promises: 100,000 sprites and 64 lights; one small frame of it renders.
+#[test]
+fn the_stress_scene_file_loads() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/stress.toml");
+    let scene = spritewalk::scene::load(&path).unwrap();
+    assert_eq!((scene.sprites.len(), scene.lights.len()), (100_000, 64));
+    let camera = Camera::from_start(&scene.camera);
+    let pm = Renderer::new(&scene).render(&scene, &camera, 64, 36);
+    assert!(pm.data().chunks_exact(4).all(|p| p[3] == 255));
+}
+
+/// The camera-continuity measure has teeth: a reference-view switch (a true visibility change,
+/// which the property skips) right at a view boundary fails it.
+#[test]
+fn the_continuity_measure_sees_a_view_switch() {
+    let boundary = 0.5 * TAU / 8.0;
+    let case = Case {
+        camera: Camera { position: DVec2::ZERO, eye_height: 1.6, yaw: 0.0, hfov: 70f64.to_radians(), pitch: 0.0 },
+        sprites: vec![SpriteSpec {
+            asset: NORMAL,
+            place: Place::Ahead { right: 0.0, fwd: 3.0 },
+            // φ = billboard yaw − sprite yaw = −yaw: just on one side of the view boundary.
+            yaw: -boundary + 1e-5,
+            scale: 1.0,
+        }],
+        lights: vec![],
+        mode: Mode::Unshaded,
+        ambient: 0.0,
+        tile: None,
+        panorama: false,
+        size: (48, 32),
+    };
+    let b = case.build();
+    let mut moved = b.camera;
+    moved.position.x += 1e-4; // turns the billboard by 1e-4/3 rad: φ crosses the boundary
+    assert_ne!(visibility_key(&b.scene, &b.camera), visibility_key(&b.scene, &moved));
+    let mut r = Renderer::new(&b.scene);
+    r.options.morph = false;
+    let (f0, f1) = (r.render(&b.scene, &b.camera, 48, 32), r.render(&b.scene, &moved, 48, 32));
+    let (a, c) = (unexplained(&f0, &f1, 8), unexplained(&f1, &f0, 8));
+    assert!(off_two_lines(&a).max(off_two_lines(&c)) > 2, "{a:?}");
 }
