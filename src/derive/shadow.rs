@@ -61,9 +61,11 @@ fn chebyshev(occupied: &[bool], g: usize, gy: usize) -> Vec<u8> {
     d
 }
 
-/// Cells across the grid for views `width` texels wide: half the texel resolution, at most 96.
+/// Cells across the grid for views `width` texels wide: a quarter of the texel resolution,
+/// at most 64 (measured on the report: as accurate against the shadow truth as W/2, with
+/// fewer false shadows where the hull is too fat, and half the frame time).
 pub fn grid_cells(width: usize) -> usize {
-    (width / 2).clamp(8, 96)
+    (width / 4).clamp(8, 64)
 }
 
 impl Occupancy {
