@@ -100,6 +100,10 @@ pub struct SkipArgs {
     /// Shade pixels even when sprites in front already made them opaque.
     #[arg(long)]
     pub no_occlusion: bool,
+    /// Morph every frame anew instead of keeping morphed views between frames (the timedemo
+    /// never keeps them).
+    #[arg(long)]
+    pub no_morph_cache: bool,
 }
 
 impl SkipArgs {
@@ -111,6 +115,7 @@ impl SkipArgs {
             cull: !self.no_cull,
             mips: !self.no_mips,
             occlusion: !self.no_occlusion,
+            morph_cache: !self.no_morph_cache,
         }
     }
 }
@@ -192,9 +197,10 @@ pub struct BakeArgs {
     /// Reference views K.
     #[arg(long, default_value_t = 16)]
     pub views: usize,
-    /// View width in pixels.
-    #[arg(long, default_value_t = 256)]
-    pub width: usize,
+    /// View width in pixels (panorama: image width; ground: texture size). Default: 256 for
+    /// objects, 4096 for the panorama, 512 for the ground.
+    #[arg(long)]
+    pub width: Option<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -284,7 +290,10 @@ fn run(cmd: Command) -> Result<()> {
         Command::Render(a) => render(a),
         Command::Timedemo(a) => timedemo(a),
         Command::Shade(a) => shade(a),
-        Command::Bake(a) => crate::bake::bake_cli(&a.object, &a.out, a.views, a.width),
+        Command::Bake(a) => {
+            let width = a.width.unwrap_or_else(|| crate::bake::default_width(&a.object));
+            crate::bake::bake_cli(&a.object, &a.out, a.views, width)
+        }
         Command::Tradeoff(a) => crate::tradeoff::main(&a.out, a.quick, a.figures.as_ref()),
         Command::Modes => {
             for m in Mode::ALL {

@@ -17,6 +17,8 @@ use crate::shade::{Facing, Mode, ShadeLight, Shader, ShaderInputs, SpriteShader,
 use glam::Vec3;
 use rayon::prelude::*;
 use std::borrow::Cow;
+use std::collections::HashMap;
+use std::sync::Arc;
 use tiny_skia::Pixmap;
 
 /// Screen columns per strip: the unit of parallel work.
@@ -35,11 +37,16 @@ pub struct RenderOptions {
     pub mips: bool,
     /// Stop shading a pixel once it is opaque (front-to-back early out).
     pub occlusion: bool,
+    /// Keep morphed views between frames (keyed by asset, mode, quantised yaw and level), so
+    /// that a walk re-morphs only the sprites whose viewing yaw moved. Changes no byte: the
+    /// yaw is quantised whether or not the cache is on. The timedemo turns it off, so that
+    /// every frame is drawn anew.
+    pub morph_cache: bool,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { mode: None, morph: true, cull: true, mips: true, occlusion: true }
+        RenderOptions { mode: None, morph: true, cull: true, mips: true, occlusion: true, morph_cache: true }
     }
 }
 
@@ -65,8 +72,58 @@ struct SpriteState {
     rebuilt: u64,
 }
 
+/// Frames a cached morph survives unused.
+const MORPH_CACHE_FRAMES: u64 = 90;
+
+/// Steps of the viewing yaw per reference-view spacing at which views are morphed.
+const MORPH_YAW_STEPS: f64 = 64.0;
+
+/// What fixes a morphed view: the asset, the mode (derived layers), the quantised yaw, the
+/// level. Sprites too small to morph have no key.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+struct MorphKey {
+    asset: usize,
+    mode: Mode,
+    yaw_step: i64,
+    level: usize,
+}
+
+impl MorphKey {
+    fn phi(&self, views: usize) -> f64 {
+        self.yaw_step as f64 * std::f64::consts::TAU / (views as f64 * MORPH_YAW_STEPS)
+    }
+}
+
+fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKey> {
+    if !opts.morph || !(v.screen_height >= crate::morph::MIN_MORPH_SCREEN_HEIGHT) {
+        return None;
+    }
+    let s = &scene.sprites[v.id];
+    let k = scene.assets[s.asset].view_count() as f64 * MORPH_YAW_STEPS;
+    let step = (v.phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * k).round() as i64;
+    Some(MorphKey { asset: s.asset, mode: v.mode, yaw_step: step.rem_euclid(k as i64), level: v.level })
+}
+
+/// A sprite's view for this frame: a reference view, or a morph shared with the cache.
+enum Chosen<'s> {
+    Ref(&'s View),
+    Shared(Arc<View>),
+}
+
+impl Chosen<'_> {
+    fn view(&self) -> &View {
+        match self {
+            Chosen::Ref(v) => v,
+            Chosen::Shared(v) => v,
+        }
+    }
+}
+
 /// A renderer for one scene: per-sprite caches and reusable buffers.
 pub struct Renderer {
+    /// Morphed views by key, with the frame they were last used in.
+    morphs: HashMap<MorphKey, (Option<Arc<View>>, u64)>,
+    frame_no: u64,
     states: Vec<SpriteState>,
     accum: Vec<[f32; 4]>,
     pub options: RenderOptions,
@@ -95,6 +152,8 @@ impl Renderer {
     /// A renderer for `scene` with default options.
     pub fn new(scene: &Scene) -> Renderer {
         Renderer {
+            morphs: HashMap::new(),
+            frame_no: 0,
             states: (0..scene.sprites.len()).map(|_| SpriteState::default()).collect(),
             accum: Vec::new(),
             options: RenderOptions::default(),
@@ -180,13 +239,15 @@ impl Renderer {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
         }
         let visible = self.prepare(scene, &proj);
+        let chosen = self.choose_views(scene, &visible);
         let views: Vec<Cow<View>> = visible
             .par_iter()
-            .map(|v| {
+            .zip(&chosen)
+            .map(|(v, chosen)| {
                 // The asset whose layers the mode shades (derived ones for the image-only modes).
                 let s = &scene.sprites[v.id];
                 let asset = scene.assets[s.asset].for_mode(v.mode);
-                let view = crate::morph::select(asset, v.phi, v.level, v.screen_height, self.options.morph);
+                let view = Cow::Borrowed(chosen.view());
                 let pose = crate::derive::Pose {
                     facing_yaw: v.billboard.yaw as f32,
                     yaw: s.yaw as f32,
@@ -210,6 +271,62 @@ impl Renderer {
         self.stats.sprites = scene.sprites.len();
         self.stats.culled = self.stats.sprites - self.stats.drawn;
         result
+    }
+
+    /// The view of every visible sprite: reference views borrowed, morphs from the cache or
+    /// computed (in parallel, each distinct key once). The viewing yaw is quantised to 1/64 of
+    /// the reference spacing (0.35° at 16 views) before morphing, so a key fixes the result.
+    fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[Visible]) -> Vec<Chosen<'s>> {
+        self.frame_no += 1;
+        let opts = self.options;
+        let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| morph_key(scene, v, &opts)).collect();
+        let mut missing: Vec<MorphKey> =
+            keys.iter().flatten().filter(|k| !self.morphs.contains_key(k)).copied().collect();
+        missing.sort_unstable();
+        missing.dedup();
+        let made: Vec<(MorphKey, Option<Arc<View>>)> = missing
+            .into_par_iter()
+            .map(|k| {
+                let asset = scene.assets[k.asset].for_mode(k.mode);
+                let view = crate::morph::select(asset, k.phi(asset.view_count()), k.level, f64::INFINITY, true);
+                (
+                    k,
+                    match view {
+                        Cow::Owned(v) => Some(Arc::new(v)),
+                        Cow::Borrowed(_) => None,
+                    },
+                )
+            })
+            .collect();
+        for (k, v) in made {
+            self.morphs.insert(k, (v, self.frame_no));
+        }
+        let chosen = visible
+            .iter()
+            .zip(&keys)
+            .map(|(v, key)| {
+                let entry = key.and_then(|k| self.morphs.get_mut(&k));
+                match entry {
+                    Some((Some(view), used)) => {
+                        *used = self.frame_no;
+                        Chosen::Shared(view.clone())
+                    }
+                    _ => {
+                        let s = &scene.sprites[v.id];
+                        let asset = scene.assets[s.asset].for_mode(v.mode);
+                        let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
+                        match crate::morph::select(asset, phi, v.level, v.screen_height, opts.morph) {
+                            Cow::Borrowed(b) => Chosen::Ref(b),
+                            Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
+                        }
+                    }
+                }
+            })
+            .collect();
+        // Forget morphs unused for a while, and everything when the cache is off.
+        let (now, keep) = (self.frame_no, if opts.morph_cache { MORPH_CACHE_FRAMES } else { 0 });
+        self.morphs.retain(|_, (_, used)| now - *used < keep);
+        chosen
     }
 
     /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).

@@ -106,7 +106,8 @@ pub fn run(
     mut progress: impl FnMut(usize),
 ) -> Timing {
     let mut r = Renderer::new(scene);
-    r.options = options;
+    // Every frame drawn anew: no morphed view is kept from one frame to the next.
+    r.options = RenderOptions { morph_cache: false, ..options };
     let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
     // One warm-up frame: builds the shading maps and touches the textures.
     r.render_into(scene, &camera_at(scene, path, 0), &mut pm);

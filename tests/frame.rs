@@ -252,3 +252,19 @@ fn column_kernel_matches_tiny_skia_on_a_dense_scene() {
     let s = spritewalk::scene::load(&p).unwrap();
     check_against_tiny_skia("bench-1000", &s, &Camera::from_start(&s.camera), 320, 180);
 }
+
+#[test]
+fn the_morph_cache_changes_no_byte() {
+    // A short walk: one renderer keeping morphed views between frames against a fresh
+    // renderer without the cache for every frame.
+    let s = small_scene(Mode::Cylinder);
+    let mut cached = Renderer::new(&s);
+    for i in 0..6 {
+        let cam = camera(0.05 * i as f64, -0.1 * i as f64, 3.0 * i as f64, 70.0);
+        let a = cached.render(&s, &cam, 128, 96).data().to_vec();
+        let mut fresh = Renderer::new(&s);
+        fresh.options.morph_cache = false;
+        let b = fresh.render(&s, &cam, 128, 96).data().to_vec();
+        assert!(a == b, "frame {i} differs with the morph cache");
+    }
+}
