@@ -3,7 +3,7 @@
 
 use super::Summary;
 use crate::error::{Error, Result};
-use crate::shade::Mode;
+use crate::shade::{Layers, Mode};
 use font8x8::UnicodeFonts;
 use std::path::Path;
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Stroke, StrokeDash, Transform};
@@ -196,9 +196,17 @@ pub fn plot_summaries(summaries: &[Summary], path: &Path) -> Result<()> {
             line(&mut pm, &p, mode_color(mode), 1.0, None);
         }
     }
+    // The front of all modes, and of those that need only the RGBA views (not normalmap).
     let front = pareto(&pts);
     let fp: Vec<(f32, f32)> = front.iter().map(|&i| (px(pts[i].0), py(pts[i].1))).collect();
     line(&mut pm, &fp, black, 1.5, Some(vec![6.0, 4.0]));
+    let rgba: Vec<(f64, f64)> = summaries
+        .iter()
+        .map(|s| if s.mode.layers() == Layers::Albedo { (s.ms, s.rmse) } else { (f64::NAN, f64::NAN) })
+        .collect();
+    let rp: Vec<(f32, f32)> = pareto(&rgba).iter().map(|&i| (px(rgba[i].0), py(rgba[i].1))).collect();
+    let blue = Color::from_rgba8(0, 114, 178, 255);
+    line(&mut pm, &rp, blue, 1.5, Some(vec![2.0, 3.0]));
     for s in summaries.iter().filter(|s| finite(s.ms) && finite(s.rmse)) {
         marker(&mut pm, s.mode, px(s.ms), py(s.rmse), 6.0);
     }
@@ -238,6 +246,10 @@ pub fn plot_summaries(summaries: &[Summary], path: &Path) -> Result<()> {
     line(&mut pm, &[(lx as f32, ly as f32), (lx as f32 + 14.0, ly as f32)], black, 1.5, Some(vec![6.0, 4.0]));
     text(&mut pm, lx + 20, ly - 4, "Pareto front", 1, black);
     ly += 22;
+    line(&mut pm, &[(lx as f32, ly as f32), (lx as f32 + 14.0, ly as f32)], blue, 1.5, Some(vec![2.0, 3.0]));
+    text(&mut pm, lx + 20, ly - 8, "front of the", 1, black);
+    text(&mut pm, lx + 20, ly + 2, "RGBA-only modes", 1, black);
+    ly += 26;
     text(&mut pm, lx, ly, "map modes: one", 1, dark);
     text(&mut pm, lx, ly + 12, "point per map", 1, dark);
     text(&mut pm, lx, ly + 24, "resolution M", 1, dark);
