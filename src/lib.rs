@@ -27,6 +27,9 @@
 //! assert_eq!(frame.width(), 64);
 //! ```
 
+// `!(x > 0.0)` is how NaN is rejected along with the out-of-range values throughout.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod asset;
 pub mod background;
 pub mod bake;

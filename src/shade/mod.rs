@@ -135,20 +135,6 @@ impl Mode {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn names_round_trip() {
-        for m in Mode::ALL {
-            assert_eq!(Mode::from_name(m.name()), Some(m));
-        }
-        assert_eq!(Mode::from_name("phong"), None);
-        assert_eq!(Mode::default(), Mode::Cylinder);
-    }
-}
-
 /// The shader of one sprite, chosen once when its work is set up.
 pub enum SpriteShader<'a> {
     Unshaded(UnshadedShader),
@@ -246,4 +232,18 @@ fn shade_all<S: Shader>(shader: &S, view: &crate::asset::View) -> crate::color::
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for m in Mode::ALL {
+            assert_eq!(Mode::from_name(m.name()), Some(m));
+        }
+        assert_eq!(Mode::from_name("phong"), None);
+        assert_eq!(Mode::default(), Mode::Cylinder);
+    }
 }
