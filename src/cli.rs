@@ -212,7 +212,7 @@ pub struct TradeoffArgs {
     #[arg(long)]
     pub quick: bool,
     /// Instead of the report, write the README's pictures into this folder (modes_compare.png,
-    /// figure9_10.png), with the assets cached under --out.
+    /// normals_compare.png, figure9_10.png), with the assets cached under --out.
     #[arg(long)]
     pub figures: Option<PathBuf>,
 }
