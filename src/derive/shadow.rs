@@ -4,7 +4,8 @@
 //! Output: the view pre-shaded — albedo·(ambient + Σ colour·max(0, l·n)·visible) — with its
 //! normal and depth layers dropped, so that `SpriteShader` passes it through unchanged.
 //! Visibility: the segment from the texel's 3D point (from the hull depth, offset off the
-//! surface by 1.5 voxels along the normal) to the light is marched through a voxel grid of
+//! surface by 1.5 voxels towards the viewer and half that along the normal) to the light is
+//! marched through a voxel grid of
 //! the hull, built once per asset from the K silhouettes; any occupied voxel shadows.
 //!
 //! The frame reaches this through `prepare_view`, called where it picks each sprite's view;
@@ -206,7 +207,8 @@ pub fn prepare_view<'a>(
     Cow::Owned(preshade(asset, &view, pose, lights, ambient))
 }
 
-/// Offset of a shadow ray's origin along the normal, in cells.
+/// Offset of a shadow ray's origin towards the viewer (and half of it along the normal), in
+/// cells.
 pub const SHADOW_OFFSET: f32 = 1.5;
 
 /// `view` (with normal and depth layers) shaded as `normalmap` shades it, each light tested
@@ -221,6 +223,9 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
     let (sy, cy) = pose.yaw.sin_cos();
     let to_object = |v: Vec3| rotate_yaw(v, -sy, cy) / scale;
     let object_lights: Vec<Vec3> = lights.iter().map(|l| to_object(l.position)).collect();
+    // Towards the viewer, in the object frame: the view ray reached the texel through empty
+    // space, so this way leaves the hull even where the derived normal is off.
+    let toward = rotate_yaw(facing.n, -sy, cy);
     let (w, h) = (view.width, view.height);
     let mut albedo = view.albedo.clone();
     // Visibility is found once per light and block of `stride`² texels (a block is at most
@@ -241,7 +246,7 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
             let n_obj = Vec3::from_array(normals[i]);
             let n = rotate_yaw(n_obj, sy, cy);
             let p = base + Vec3::Y * ((r as f32 + 0.5) / h as f32 * height) - facing.n * (depths[i] * scale);
-            let from = to_object(p) + n_obj * offset;
+            let from = to_object(p) + (toward + n_obj * 0.5) * offset;
             let block = ((c / stride) * bh + r / stride) * lights.len();
             let mut lit = Vec3::ZERO;
             for (li, (l, &lo)) in lights.iter().zip(&object_lights).enumerate() {
