@@ -71,6 +71,8 @@ pub struct NormalMapShader<'a> {
 pub struct NormalMapColumn {
     c: usize,
     base: Vec3,
+    /// sin and cos of the object's yaw (hoisted out of the per-pixel loop).
+    sin_cos: (f32, f32),
 }
 
 /// Rotates an object-frame vector by the object's yaw about +y (positive turns left).
@@ -86,12 +88,13 @@ impl Shader for NormalMapShader<'_> {
         let x = ((c as f32 + 0.5) / self.view.width as f32) * 2.0 * self.radius - self.radius;
         col.c = c;
         col.base = self.facing.t * x;
+        col.sin_cos = self.yaw.sin_cos();
     }
 
     #[inline]
     fn pixel(&self, col: &NormalMapColumn, r: usize, albedo: [f32; 4]) -> [f32; 3] {
         let i = self.view.idx(col.c, r);
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = col.sin_cos;
         let n = rotate_yaw(Vec3::from_array(self.normals[i]), s, c);
         let h = (r as f32 + 0.5) / self.view.height as f32 * self.height;
         let p = col.base + Vec3::Y * h - self.facing.n * (self.depths[i] * self.scale);
