@@ -108,17 +108,6 @@ impl View {
         v
     }
 
-    /// The albedo as a row-major, top-first linear image.
-    pub fn to_linear_image(&self) -> crate::color::LinearImage {
-        let mut img = crate::color::LinearImage::new(self.width, self.height);
-        for c in 0..self.width {
-            for r in 0..self.height {
-                img.set(c, self.height - 1 - r, self.albedo[self.idx(c, r)]);
-            }
-        }
-        img
-    }
-
     /// The next mip level: half the size (rounded up), 2×2 box filter weighted by coverage.
     pub fn downsample(&self) -> View {
         let (w, h) = (self.width.div_ceil(2), self.height.div_ceil(2));

@@ -194,12 +194,6 @@ impl<'a> Background<'a> {
         Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv, horizon_row }
     }
 
-    /// Composites the background under the column `col` of `accum` (top row first,
-    /// premultiplied sRGB-encoded RGBA).
-    pub fn fill_column(&self, col: u32, accum: &mut [[f32; 4]]) {
-        self.fill_strip(col, accum.len(), accum);
-    }
-
     /// Composites the background under a strip of columns starting at `x0`, stored
     /// column-major with `h` rows each. Rows are the outer loop so that neighbouring pixels
     /// of a row, which sample neighbouring texels, are done together (the ground texture is

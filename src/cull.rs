@@ -6,7 +6,7 @@
 //! when it cannot reach the frame. All geometry is relative to the eye, in f64.
 
 use crate::camera::{Projection, NEAR};
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 
 /// A sprite's billboard for one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -116,13 +116,6 @@ impl Billboard {
     /// Height on screen at the base centre's depth, pixels (picks the mip level).
     pub fn screen_height(&self, proj: &Projection) -> f64 {
         proj.focal * self.height / self.depth.max(NEAR)
-    }
-
-    /// The world point of image coordinates (u, h): for tests and tools.
-    pub fn point(&self, proj: &Projection, u: f64, h: f64) -> DVec3 {
-        let eye = DVec2::new(proj.eye.x, proj.eye.z);
-        let p = eye - self.eye_rel + self.t * ((2.0 * u - 1.0) * self.radius);
-        DVec3::new(p.x, h, p.y)
     }
 }
 

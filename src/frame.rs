@@ -128,8 +128,6 @@ pub struct Renderer {
     accum: Vec<[f32; 4]>,
     pub options: RenderOptions,
     pub stats: FrameStats,
-    /// Light maps built since the renderer was made.
-    pub total_maps_built: u64,
 }
 
 /// A sprite that survived culling, with its set-up for this frame.
@@ -158,7 +156,6 @@ impl Renderer {
             accum: Vec::new(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
-            total_maps_built: 0,
         }
     }
 
@@ -266,7 +263,6 @@ impl Renderer {
         drop(draws);
         self.stats.maps_built = visible.iter().map(|v| v.built).sum();
         self.stats.maps_rebuilt = visible.iter().map(|v| v.rebuilt).sum();
-        self.total_maps_built += self.stats.maps_built as u64;
         self.stats.drawn = visible.len();
         self.stats.sprites = scene.sprites.len();
         self.stats.culled = self.stats.sprites - self.stats.drawn;

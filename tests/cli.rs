@@ -14,19 +14,24 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// Runs `render` on a scene text and expects exit status 2 with all of `needles` in stderr.
-fn bad_scene(name: &str, text: &str, needles: &[&str]) {
-    let dir = temp_dir(name);
-    write_sprite(&dir.join("sprite"), 8, 16, 2, false);
-    let p = dir.join("scene.toml");
-    std::fs::write(&p, text).unwrap();
-    let o = run(&["render", p.to_str().unwrap(), "--out", dir.join("o.png").to_str().unwrap()]);
+/// Renders `scene` and expects exit status 2, no panic, and all of `needles` in stderr.
+fn expect_bad_input(name: &str, scene: &Path, dir: &Path, needles: &[&str]) {
+    let o = run(&["render", scene.to_str().unwrap(), "--out", dir.join("o.png").to_str().unwrap()]);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{name}: {e}");
     assert!(!e.contains("panicked"), "{name}: {e}");
     for n in needles {
         assert!(e.contains(n), "{name}: expected `{n}` in: {e}");
     }
+}
+
+/// Runs `render` on a scene text and expects exit status 2 with all of `needles` in stderr.
+fn bad_scene(name: &str, text: &str, needles: &[&str]) {
+    let dir = temp_dir(name);
+    write_sprite(&dir.join("sprite"), 8, 16, 2, false);
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    expect_bad_input(name, &p, &dir, needles);
 }
 
 const CAMERA: &str = "[camera]\nposition = [0.0, 5.0]\n";
@@ -102,13 +107,7 @@ fn bad_sprite(name: &str, spoil: impl FnOnce(&Path), needles: &[&str]) {
     spoil(&dir.join("sprite"));
     let p = dir.join("scene.toml");
     std::fs::write(&p, format!("{CAMERA}[[sprite]]\nasset = \"sprite\"\nposition = [0.0, 0.0]\n")).unwrap();
-    let o = run(&["render", p.to_str().unwrap(), "--out", dir.join("o.png").to_str().unwrap()]);
-    let e = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{name}: {e}");
-    assert!(!e.contains("panicked"), "{name}: {e}");
-    for n in needles {
-        assert!(e.contains(n), "{name}: expected `{n}` in: {e}");
-    }
+    expect_bad_input(name, &p, &dir, needles);
 }
 
 fn edit_toml(dir: &Path, from: &str, to: &str) {
@@ -163,17 +162,6 @@ fn huge_png_header_is_refused_before_allocating() {
         },
         &["albedo_00.png"],
     );
-}
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in data {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
 }
 
 #[test]

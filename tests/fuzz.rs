@@ -14,7 +14,7 @@
 
 mod common;
 
-use common::{temp_dir, write_sprite};
+use common::{crc32, temp_dir, write_sprite};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 use spritewalk::camera::Camera;
@@ -547,17 +547,6 @@ fn apply_png(data: &mut Vec<u8>, op: &PngOp) {
             }
         }
     }
-}
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in data {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-        }
-    }
-    !c
 }
 
 const SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];

@@ -92,19 +92,16 @@ fn cylinder_and_literal_agree_where_the_literal_test_keeps_the_light() {
     {
         let (c, l) = (shade(Mode::Cylinder, light, yaw), shade(Mode::CylinderLiteral, light, yaw));
         let facing = Facing::from_yaw(yaw as f32);
-        let (mut kept, mut dropped_differ) = (0, 0);
+        let mut kept = 0;
         for x in 0..c.width {
             let j = column_geometry(x, c.width, a.radius, &facing, m).j;
             let same = (0..c.height).all(|y| c.get(x, y) == l.get(x, y));
             if literal_keeps(light, j, m) {
                 kept += 1;
                 assert!(same, "column {x} (j = {j}) keeps the light but differs");
-            } else if !same {
-                dropped_differ += 1;
             }
         }
         assert!(kept > 0, "the case should keep the light somewhere");
-        let _ = dropped_differ;
     }
 }
 

@@ -70,3 +70,15 @@ pub fn write_scene(dir: &Path, extra: &str) -> PathBuf {
     std::fs::write(&p, scene_text("sprite", extra)).unwrap();
     p
 }
+
+/// CRC-32 (ISO-HDLC, as PNG chunks use), for hand-made PNG bytes.
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
