@@ -57,19 +57,11 @@ fn rmse(obj: Object, asset: &SpriteAsset, mode: Mode, yaw_deg: f64, setup: Light
     error(&img, &truth).0
 }
 
-/// The RMSE bar of `normalmap` against the noshadow truth: 0.02, except the column under the
-/// grazing side light. There the flutes' edges turn from lit to unlit within a texel, which
-/// one normal per texel cannot shade (max(0, n·l) of the mean normal is 0 where part of the
-/// texel is lit): measured 0.026 at 128 px and still 0.022–0.024 at 256 px, on yaws between
-/// the flutes' symmetry axes. No convention is at fault: the other objects stay below 0.006
-/// and the column itself below 0.004 under the front, back and overhead lights.
-fn normalmap_bar(obj: Object, setup: LightSetup) -> f64 {
-    if obj == Object::Column && setup == LightSetup::Side {
-        0.03
-    } else {
-        0.02
-    }
-}
+/// The RMSE bar of `normalmap` against the noshadow truth (issue 3), on every object and light
+/// set-up. The column under a grazing side light needs the filtered clamp of
+/// `shade::basic::filtered_lambert`: its flutes' edges turn from lit to unlit within a texel,
+/// where max(0, n̄·l) of the mean normal alone measured 0.026.
+const NORMALMAP_BAR: f64 = 0.02;
 
 #[test]
 fn normalmap_matches_the_noshadow_truth_at_reference_yaws() {
@@ -80,15 +72,19 @@ fn normalmap_matches_the_noshadow_truth_at_reference_yaws() {
             let yaw = 360.0 * k as f64 / asset.view_count() as f64;
             for setup in LightSetup::ALL {
                 let e = rmse(*obj, asset, Mode::NormalMap, yaw, setup, false);
-                if e > worst.0 && normalmap_bar(*obj, setup) == 0.02 {
+                if e > worst.0 {
                     worst = (e, format!("{} yaw {yaw} {}", obj.name(), setup.name()));
                 }
-                let bar = normalmap_bar(*obj, setup);
-                assert!(e <= bar, "normalmap RMSE {e:.4} > {bar} for {} at yaw {yaw}°, {}", obj.name(), setup.name());
+                assert!(
+                    e <= NORMALMAP_BAR,
+                    "normalmap RMSE {e:.4} > {NORMALMAP_BAR} for {} at yaw {yaw}°, {}",
+                    obj.name(),
+                    setup.name()
+                );
             }
         }
     }
-    eprintln!("worst normalmap RMSE at reference yaws (bar 0.02): {:.4} ({})", worst.0, worst.1);
+    eprintln!("worst normalmap RMSE at reference yaws (bar {NORMALMAP_BAR}): {:.4} ({})", worst.0, worst.1);
 }
 
 #[test]

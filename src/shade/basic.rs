@@ -98,8 +98,80 @@ impl Shader for NormalMapShader<'_> {
         let n = rotate_yaw(Vec3::from_array(self.normals[i]), s, c);
         let h = (r as f32 + 0.5) / self.view.height as f32 * self.height;
         let p = col.base + Vec3::Y * h - self.facing.n * (self.depths[i] * self.scale);
-        let lit: Vec3 = self.lights.iter().map(|l| l.color * l.vector_at(p).dot(n).max(0.0)).sum();
+        let spread = self.spread(col.c, r, n, s, c);
+        let lit: Vec3 = self.lights.iter().map(|l| l.color * filtered_lambert(n, l.vector_at(p), &spread)).sum();
         (Vec3::new(albedo[0], albedo[1], albedo[2]) * (Vec3::splat(self.ambient) + lit)).to_array()
+    }
+}
+
+/// Below this, 1 − |n̄|² is the 8-bit quantisation of a unit normal, not a spread of normals
+/// (each component is off by up to 1/255, so |n|² by up to about 0.012).
+pub const QUANTISED_SPREAD: f32 = 0.02;
+
+/// How the normals that a texel averages spread about their mean n̄: in total 1 − |n̄|² (the
+/// mean of unit normals is shorter the more they differ), along the directions in which the
+/// normal field changes across the texel (the differences of its covered neighbours').
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Spread {
+    /// 1 − |n̄|², less the 8-bit quantisation; 0 for a unit normal.
+    pub total: f32,
+    /// The normal's change per texel along the row and along the column.
+    pub gx: Vec3,
+    pub gy: Vec3,
+}
+
+impl NormalMapShader<'_> {
+    /// The spread of texel (c, r)'s normals (`n` its mean, in the world; `sin`, `cos` the
+    /// object's yaw).
+    #[inline]
+    fn spread(&self, c: usize, r: usize, n: Vec3, sin: f32, cos: f32) -> Spread {
+        let total = (1.0 - n.length_squared() - QUANTISED_SPREAD).max(0.0);
+        if total <= 0.0 {
+            return Spread::default();
+        }
+        let v = self.view;
+        // A covered neighbour's normal, in the world.
+        let at = |c: usize, r: usize| {
+            let i = v.idx(c, r);
+            (v.albedo[i][3] > 0.0).then(|| rotate_yaw(Vec3::from_array(self.normals[i]), sin, cos))
+        };
+        // The central difference, or a one-sided one beside an uncovered neighbour.
+        let diff = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
+            (Some(a), Some(b)) => (b - a) * 0.5,
+            (Some(a), None) => n - a,
+            (None, Some(b)) => b - n,
+            (None, None) => Vec3::ZERO,
+        };
+        let left = (c > 0).then(|| at(c - 1, r)).flatten();
+        let right = (c + 1 < v.width).then(|| at(c + 1, r)).flatten();
+        let down = (r > 0).then(|| at(c, r - 1)).flatten();
+        let up = (r + 1 < v.height).then(|| at(c, r + 1)).flatten();
+        Spread { total, gx: diff(left, right), gy: diff(down, up) }
+    }
+}
+
+/// A texel's mean diffuse term, mean(max(0, n·l)) over the normals it averages, from their
+/// mean n̄ and their [`Spread`]: n̄·l is the mean of n·l exactly (it is linear), but the clamp
+/// is not, and where a texel holds a terminator (some of its normals face the light, some
+/// away) max(0, n̄·l) is too dark. The variance of n·l is the spread's share along l,
+/// σ² = total · ((gx·l)² + (gy·l)²) / (|gx|² + |gy|²); taken as a uniform spread over
+/// [μ − w, μ + w] (w = √3·σ), mean(max(0, n·l)) = (μ + w)² / 4w where |μ| < w, and max(0, μ)
+/// elsewhere. A unit normal, or one whose neighbours are alike, shades as max(0, n·l).
+#[inline]
+pub fn filtered_lambert(n: Vec3, l: Vec3, spread: &Spread) -> f32 {
+    let mu = n.dot(l);
+    let g2 = spread.gx.length_squared() + spread.gy.length_squared();
+    if spread.total <= 0.0 || !(g2 > 1e-12) {
+        return mu.max(0.0);
+    }
+    let (a, b) = (spread.gx.dot(l), spread.gy.dot(l));
+    let w = (3.0 * spread.total * (a * a + b * b) / g2).sqrt();
+    if !(mu < w) {
+        mu.max(0.0)
+    } else if mu <= -w {
+        0.0
+    } else {
+        (mu + w) * (mu + w) / (4.0 * w)
     }
 }
 
@@ -119,6 +191,38 @@ mod tests {
         // A light behind the plane adds nothing.
         let b = FlatShader::new(&Facing::from_yaw(0.0), 2.0, &[white(Vec3::new(0.0, 1.0, -5.0))], 0.2);
         assert!((Vec3::from_array(b.pixel(&(), 0, [0.5, 0.5, 0.5, 1.0])) - Vec3::splat(0.1)).length() < 1e-6);
+    }
+
+    #[test]
+    fn filtered_lambert_by_hand() {
+        // n̄ = (0.8, 0, 0): total = 1 − 0.64 − 0.02 = 0.34, changing along z only (gx = (0, 0, ½)).
+        let n = Vec3::new(0.8, 0.0, 0.0);
+        let s = Spread { total: 0.34, gx: Vec3::new(0.0, 0.0, 0.5), gy: Vec3::ZERO };
+        // l along the change: μ = 0, w = √(3·0.34·0.25/0.25) = 1.009950; w/4 = 0.252488.
+        assert!((filtered_lambert(n, Vec3::Z, &s) - 0.252_488).abs() < 1e-5);
+        // l = (0.5, 0, 1): μ = 0.4, (μ + w)² / 4w = 1.409950² / 4.039800 = 0.492093.
+        assert!((filtered_lambert(n, Vec3::new(0.5, 0.0, 1.0), &s) - 0.492_093).abs() < 1e-5);
+        // Across the change the normals agree on n·l: the plain clamp, whatever the spread.
+        assert_eq!(filtered_lambert(n, Vec3::Y, &s), 0.0);
+        assert_eq!(filtered_lambert(n, Vec3::X, &s), 0.8);
+        // A unit normal (no spread) is max(0, n·l).
+        assert_eq!(filtered_lambert(Vec3::X, -Vec3::X, &Spread::default()), 0.0);
+        assert_eq!(filtered_lambert(Vec3::X, Vec3::new(0.3, 1.0, 0.0), &Spread::default()), 0.3);
+    }
+
+    #[test]
+    fn filtered_lambert_lies_between_the_clamp_and_the_clamp_plus_a_quarter_width() {
+        // Convexity: mean(max(0, x)) ≥ max(0, mean x); and it exceeds it by at most w/4.
+        let s = Spread { total: 0.3, gx: Vec3::new(0.3, 0.1, -0.2), gy: Vec3::new(0.0, 0.2, 0.1) };
+        let n = Vec3::new(0.1, 0.6, 0.5);
+        for i in 0..200 {
+            let a = i as f32 * 0.1;
+            let l = Vec3::new(a.cos(), (0.7 * a).sin(), a.sin()) * (1.0 + 0.01 * i as f32);
+            let (mu, f) = (n.dot(l), filtered_lambert(n, l, &s));
+            let g2 = s.gx.length_squared() + s.gy.length_squared();
+            let w = (3.0 * s.total * (s.gx.dot(l).powi(2) + s.gy.dot(l).powi(2)) / g2).sqrt();
+            assert!(f >= mu.max(0.0) - 1e-6 && f <= mu.max(0.0) + w / 4.0 + 1e-6, "l={l}: {f} vs μ={mu}, w={w}");
+        }
     }
 
     #[test]
