@@ -100,6 +100,10 @@ pub struct SkipArgs {
     /// Shade pixels even when sprites in front already made them opaque.
     #[arg(long)]
     pub no_occlusion: bool,
+    /// Morph, set up and draw sprites even when nearer ones already hide their whole screen
+    /// rectangle (changes no pixel; only the time).
+    #[arg(long)]
+    pub no_hidden_skip: bool,
     /// Morph every frame anew instead of keeping morphed views between frames (the timedemo
     /// never keeps them).
     #[arg(long)]
@@ -115,6 +119,7 @@ impl SkipArgs {
             cull: !self.no_cull,
             mips: !self.no_mips,
             occlusion: !self.no_occlusion,
+            hidden: !self.no_hidden_skip,
             morph_cache: !self.no_morph_cache,
         }
     }
@@ -357,10 +362,11 @@ fn render(a: RenderArgs) -> Result<()> {
     let ms = t.elapsed().as_secs_f64() * 1000.0;
     save_pixmap(&frame, &a.out)?;
     eprintln!(
-        "rendered {}x{} in {ms:.1} ms (sprites drawn {}, culled {}) -> {}",
+        "rendered {}x{} in {ms:.1} ms (sprites drawn {}, hidden {}, culled {}) -> {}",
         w,
         h,
         r.stats.drawn,
+        r.stats.hidden,
         r.stats.culled,
         a.out.display()
     );

@@ -80,15 +80,24 @@ impl Billboard {
         (lo < hi).then_some((lo as u32, hi as u32))
     }
 
-    /// Whether the billboard's vertical extent at its nearest depth meets the frame.
+    /// Whether the billboard's vertical extent meets the frame.
     fn vertically_visible(&self, proj: &Projection) -> bool {
-        let near = (self.depth - self.radius).max(NEAR);
-        let bottom = proj.cy + proj.focal * proj.eye.y / near;
-        let top = proj.cy - proj.focal * (self.height - proj.eye.y) / near;
-        let far = (self.depth + self.radius).max(NEAR);
-        let (bf, tf) =
-            (proj.cy + proj.focal * proj.eye.y / far, proj.cy - proj.focal * (self.height - proj.eye.y) / far);
-        bottom.max(bf) >= 0.0 && top.min(tf) <= proj.height as f64
+        let (top, bottom) = self.screen_rows(proj);
+        bottom >= 0.0 && top <= proj.height as f64
+    }
+
+    /// Screen y range (top, bottom) that the billboard may cover: its top and bottom edges at
+    /// its nearest and farthest depths, depth ∓ R. An edge's y = cy + f·c/z is monotone in the
+    /// depth z, so its extremes are at the ends of the range; every column's hit lies inside.
+    pub fn screen_rows(&self, proj: &Projection) -> (f64, f64) {
+        let (mut top, mut bottom) = (f64::INFINITY, f64::NEG_INFINITY);
+        for z in [(self.depth - self.radius).max(NEAR), (self.depth + self.radius).max(NEAR)] {
+            let f = proj.focal / z;
+            for y in [proj.cy + f * proj.eye.y, proj.cy - f * (self.height - proj.eye.y)] {
+                (top, bottom) = (top.min(y), bottom.max(y));
+            }
+        }
+        (top, bottom)
     }
 
     /// The ray through the centre of column `col` against the billboard plane.

@@ -11,6 +11,7 @@ use crate::background::Background;
 use crate::camera::{Camera, Projection};
 use crate::color::to_u8;
 use crate::cull::Billboard;
+use crate::occlusion::Coverage;
 use crate::raster::{ColumnDrawer, DrawSprite};
 use crate::scene::{Falloff, Scene, SpriteInstance};
 use crate::shade::{Facing, Mode, ShadeLight, Shader, ShaderInputs, SpriteShader, SupportMaps};
@@ -37,6 +38,9 @@ pub struct RenderOptions {
     pub mips: bool,
     /// Stop shading a pixel once it is opaque (front-to-back early out).
     pub occlusion: bool,
+    /// With `occlusion`: skip, before morphing or setting it up, a sprite whose whole screen
+    /// rectangle nearer sprites already made opaque. Changes no byte.
+    pub hidden: bool,
     /// Keep morphed views between frames (keyed by asset, mode, quantised yaw and level), so
     /// that a walk re-morphs only the sprites whose viewing yaw moved. Changes no byte: the
     /// yaw is quantised whether or not the cache is on. The timedemo turns it off, so that
@@ -46,7 +50,15 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { mode: None, morph: true, cull: true, mips: true, occlusion: true, morph_cache: true }
+        RenderOptions {
+            mode: None,
+            morph: true,
+            cull: true,
+            mips: true,
+            occlusion: true,
+            hidden: true,
+            morph_cache: true,
+        }
     }
 }
 
@@ -56,6 +68,8 @@ pub struct FrameStats {
     pub sprites: usize,
     pub drawn: usize,
     pub culled: usize,
+    /// Sprites in the view that nearer ones hid entirely: not morphed, set up or drawn.
+    pub hidden: usize,
     /// Light maps (one light, one support, one resolution) built for the first time this frame
     /// (a sprite seen for the first time, or at a mip level it was not drawn at before).
     pub maps_built: usize,
@@ -71,6 +85,11 @@ struct SpriteState {
     /// Light maps of this sprite re-evaluated since the renderer was made.
     rebuilt: u64,
 }
+
+/// Sprites in a frame's first depth-ordered batch; each later batch is twice as large, so
+/// that the nearest sprites, which hide the most, are drawn before the others are looked at,
+/// in few rounds.
+const FIRST_BATCH: usize = 32;
 
 /// Frames a cached morph survives unused.
 const MORPH_CACHE_FRAMES: u64 = 90;
@@ -172,23 +191,49 @@ impl Renderer {
     }
 
     /// Renders into `out`, whose size is the frame size.
+    ///
+    /// Sprites go in depth-ordered batches (the nearest first, each batch twice the last):
+    /// a batch is morphed and set up in parallel, then drawn into the strips, each strip owned
+    /// by one task, which also records which of its blocks of rows became opaque; a sprite of
+    /// a later batch whose screen rectangle is all opaque is skipped. The background and the
+    /// packing into the pixmap follow, strip by strip.
     pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
         let proj = camera.projection(out.width(), out.height());
+        let (w, h) = (proj.width as usize, proj.height as usize);
         let mut accum = std::mem::take(&mut self.accum);
+        accum.resize(w * h, [0.0; 4]);
+        accum.par_chunks_mut(STRIP * h).for_each(|strip| strip.fill([0.0; 4]));
         let occlusion = self.options.occlusion;
-        self.with_plan(scene, &proj, |draws, shaders| {
-            let (w, h) = (proj.width as usize, proj.height as usize);
-            accum.resize(w * h, [0.0; 4]);
-            let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
-            let rows = strip_rows(out.data_mut(), w);
-            accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
-                // Each task owns its strip of the accumulation buffer and its strip of every
-                // pixmap row; the strip stays in cache from clearing to packing.
-                strip.fill([0.0; 4]);
-                draw_strip(&proj, draws, shaders, (s * STRIP) as u32, strip, occlusion);
-                bg.fill_strip((s * STRIP) as u32, h, strip);
-                pack_strip(strip, h, &mut rows);
+        let skip_hidden = occlusion && self.options.hidden;
+        let mut cov = Coverage::new(w, h);
+        let words = cov.words();
+        let visible = self.begin_frame(scene, &proj);
+        let (mut start, mut size, mut hidden) = (0, FIRST_BATCH, 0);
+        while start < visible.len() {
+            let end = (start + size).min(visible.len());
+            let batch: Vec<&Visible> = visible[start..end]
+                .iter()
+                .filter(|v| !(skip_hidden && cov.hides(v.billboard.cols, pixel_rows(&proj, &v.billboard))))
+                .collect();
+            hidden += end - start - batch.len();
+            self.draw_batch(scene, &batch, |draws, shaders| {
+                let bits = cov.bits_mut().par_chunks_mut(STRIP * words);
+                accum.par_chunks_mut(STRIP * h).zip(bits).enumerate().for_each(|(s, (strip, bits))| {
+                    let x0 = (s * STRIP) as u32;
+                    draw_strip(&proj, draws, shaders, x0, strip, occlusion);
+                    if skip_hidden {
+                        record_coverage(&proj, draws, x0, strip, bits, words);
+                    }
+                });
             });
+            (start, size) = (end, size * 2);
+        }
+        self.end_frame(scene, &visible, hidden);
+        let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+        let rows = strip_rows(out.data_mut(), w);
+        accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
+            bg.fill_strip((s * STRIP) as u32, h, strip);
+            pack_strip(strip, h, &mut rows);
         });
         self.accum = accum;
     }
@@ -224,20 +269,52 @@ impl Renderer {
     }
 
     /// Culls and sets up every sprite for `proj`, then calls `draw` with the sprites front to
-    /// back (depth, id) and their shaders; updates the frame's counts.
+    /// back (depth, id) and their shaders, all in one batch; updates the frame's counts.
     fn with_plan<R>(
         &mut self,
         scene: &Scene,
         proj: &Projection,
         draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
     ) -> R {
-        let proj = *proj;
+        let visible = self.begin_frame(scene, proj);
+        let all: Vec<&Visible> = visible.iter().collect();
+        let result = self.draw_batch(scene, &all, draw);
+        self.end_frame(scene, &visible, 0);
+        result
+    }
+
+    /// Starts a frame: the sprites that survive culling, set up and sorted front to back.
+    fn begin_frame(&mut self, scene: &Scene, proj: &Projection) -> Vec<Visible> {
         if self.states.len() != scene.sprites.len() {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
         }
-        let visible = self.prepare(scene, &proj);
-        let chosen = self.choose_views(scene, &visible);
-        let views: Vec<Cow<View>> = visible
+        self.frame_no += 1;
+        self.prepare(scene, proj)
+    }
+
+    /// Ends a frame: its counts, and the morph cache forgets what went unused for a while
+    /// (everything when the cache is off).
+    fn end_frame(&mut self, scene: &Scene, visible: &[Visible], hidden: usize) {
+        self.stats.maps_built = visible.iter().map(|v| v.built).sum();
+        self.stats.maps_rebuilt = visible.iter().map(|v| v.rebuilt).sum();
+        self.stats.drawn = visible.len() - hidden;
+        self.stats.hidden = hidden;
+        self.stats.sprites = scene.sprites.len();
+        self.stats.culled = self.stats.sprites - visible.len();
+        let (now, keep) = (self.frame_no, if self.options.morph_cache { MORPH_CACHE_FRAMES } else { 0 });
+        self.morphs.retain(|_, (_, used)| now - *used < keep);
+    }
+
+    /// Chooses (or morphs) and sets up the views of `batch` in parallel, then calls `draw`
+    /// with the batch's sprites and shaders.
+    fn draw_batch<R>(
+        &mut self,
+        scene: &Scene,
+        batch: &[&Visible],
+        draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
+    ) -> R {
+        let chosen = self.choose_views(scene, batch);
+        let views: Vec<Cow<View>> = batch
             .par_iter()
             .zip(&chosen)
             .map(|(v, chosen)| {
@@ -255,25 +332,16 @@ impl Renderer {
             .collect();
         let states = &self.states;
         let shaders: Vec<SpriteShader> =
-            visible.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
+            batch.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
         let draws: Vec<DrawSprite> =
-            visible.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
-        let result = draw(&draws, &shaders);
-        drop(shaders);
-        drop(draws);
-        self.stats.maps_built = visible.iter().map(|v| v.built).sum();
-        self.stats.maps_rebuilt = visible.iter().map(|v| v.rebuilt).sum();
-        self.stats.drawn = visible.len();
-        self.stats.sprites = scene.sprites.len();
-        self.stats.culled = self.stats.sprites - self.stats.drawn;
-        result
+            batch.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        draw(&draws, &shaders)
     }
 
     /// The view of every visible sprite: reference views borrowed, morphs from the cache or
     /// computed (in parallel, each distinct key once). The viewing yaw is quantised to 1/64 of
     /// the reference spacing (0.35° at 16 views) before morphing, so a key fixes the result.
-    fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[Visible]) -> Vec<Chosen<'s>> {
-        self.frame_no += 1;
+    fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
         let opts = self.options;
         let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| morph_key(scene, v, &opts)).collect();
         let mut missing: Vec<MorphKey> =
@@ -297,7 +365,7 @@ impl Renderer {
         for (k, v) in made {
             self.morphs.insert(k, (v, self.frame_no));
         }
-        let chosen = visible
+        visible
             .iter()
             .zip(&keys)
             .map(|(v, key)| {
@@ -318,11 +386,7 @@ impl Renderer {
                     }
                 }
             })
-            .collect();
-        // Forget morphs unused for a while, and everything when the cache is off.
-        let (now, keep) = (self.frame_no, if opts.morph_cache { MORPH_CACHE_FRAMES } else { 0 });
-        self.morphs.retain(|_, (_, used)| now - *used < keep);
-        chosen
+            .collect()
     }
 
     /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).
@@ -453,6 +517,35 @@ fn draw_strip(
             SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip),
             SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip),
         }
+    }
+}
+
+/// The screen rows `[top, bottom)` a billboard may cover, clipped to the frame.
+fn pixel_rows(proj: &Projection, b: &Billboard) -> (usize, usize) {
+    let (top, bottom) = b.screen_rows(proj);
+    let h = proj.height as f64;
+    (top.floor().clamp(0.0, h) as usize, bottom.ceil().clamp(0.0, h) as usize)
+}
+
+/// Records, for the strip from column `x0`, the blocks of rows that the batch `draws` made
+/// opaque (only the rows the batch can have touched are looked at).
+fn record_coverage(
+    proj: &Projection,
+    draws: &[DrawSprite],
+    x0: u32,
+    strip: &[[f32; 4]],
+    bits: &mut [u64],
+    words: usize,
+) {
+    let h = proj.height as usize;
+    let x1 = x0 + (strip.len() / h) as u32;
+    let (mut r0, mut r1) = (h, 0);
+    for d in draws.iter().filter(|d| d.billboard.cols.0 < x1 && d.billboard.cols.1 > x0) {
+        let (a, b) = pixel_rows(proj, &d.billboard);
+        (r0, r1) = (r0.min(a), r1.max(b));
+    }
+    for (column, bits) in strip.chunks_exact(h).zip(bits.chunks_exact_mut(words)) {
+        crate::occlusion::update_column(bits, column, r0, r1);
     }
 }
 

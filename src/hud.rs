@@ -167,7 +167,7 @@ pub fn hud_lines(info: &HudInfo) -> Vec<(String, [u8; 3])> {
     let n = modes.iter().position(|&m| m == s.mode()).map_or(0, |i| i + 1);
     let star = if info.mode_falls_back { "*" } else { "" };
     out.push((format!("{n}:{}{star} morph {}", s.mode().name(), if s.options.morph { "on" } else { "off" }), CYAN));
-    out.push((format!("drawn {} culled {}", info.stats.drawn, info.stats.culled), WHITE));
+    out.push((format!("drawn {} hidden {} culled {}", info.stats.drawn, info.stats.hidden, info.stats.culled), WHITE));
     let c = &s.camera;
     out.push((
         format!("{:.1},{:.1} yaw {:.0} up {:.0}", c.position.x, c.position.y, c.yaw.to_degrees(), c.pitch.to_degrees()),
@@ -349,7 +349,7 @@ mod tests {
         let all = lines.join("\n");
         assert!(all.contains("80 fps") && all.contains("12.5 ms"), "{all}");
         assert!(all.contains(s.mode().name()) && all.contains("morph on"), "{all}");
-        assert!(all.contains("drawn 4 culled 6"), "{all}");
+        assert!(all.contains("drawn 4 hidden 0 culled 6"), "{all}");
         assert!(all.contains(">L1 1.0,3.0,-5.0 E0.80"), "{all}");
         // Short enough for a small window.
         assert!(lines.iter().all(|l| l.len() <= 30), "{all}");

@@ -9,11 +9,12 @@
 //!    spans, mip chains).
 //! 2. [`camera`] turns the walker's position and yaw into a [`camera::Projection`].
 //! 3. [`cull`] turns each sprite into a camera-facing [`cull::Billboard`] or drops it.
-//! 4. [`morph`] picks (or morphs) the view for the sprite's viewing yaw.
-//! 5. [`shade`] relights the view: the paper's model (eq. 1–7) and the comparison modes.
-//! 6. [`raster`] composites the shaded sprites front to back into column strips.
-//! 7. [`background`] fills what the sprites left uncovered: panorama and ground.
-//! 8. [`frame`] runs the stages and writes a tiny-skia pixmap.
+//! 4. [`occlusion`] skips the sprites that nearer ones, already drawn, hide entirely.
+//! 5. [`morph`] picks (or morphs) the view for the sprite's viewing yaw.
+//! 6. [`shade`] relights the view: the paper's model (eq. 1–7) and the comparison modes.
+//! 7. [`raster`] composites the shaded sprites front to back into column strips.
+//! 8. [`background`] fills what the sprites left uncovered: panorama and ground.
+//! 9. [`frame`] runs the stages, in depth-ordered batches, and writes a tiny-skia pixmap.
 //!
 //! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`].
 //! The walkthrough: [`walk`] (input to camera, lights, options; collision), [`hud`] (overlays),
@@ -42,6 +43,7 @@ pub mod error;
 pub mod frame;
 pub mod hud;
 pub mod morph;
+pub mod occlusion;
 pub mod raster;
 pub mod scene;
 pub mod script;

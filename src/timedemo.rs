@@ -5,7 +5,7 @@
 //! min, median, p95 and max milliseconds per frame and fps, as text or one JSON object.
 
 use crate::camera::Camera;
-use crate::frame::{RenderOptions, Renderer};
+use crate::frame::{FrameStats, RenderOptions, Renderer};
 use crate::scene::Scene;
 use std::time::Instant;
 
@@ -25,14 +25,16 @@ pub struct Timing {
     pub p95_ms: f64,
     pub max_ms: f64,
     pub fps: f64,
-    /// Sprites drawn and culled in the last frame.
+    /// Sprites drawn, hidden (skipped: nearer sprites covered them) and culled in the last
+    /// frame.
     pub drawn: usize,
+    pub hidden: usize,
     pub culled: usize,
 }
 
 impl Timing {
     /// Summarises per-frame times.
-    pub fn from_times(mut ms: Vec<f64>, drawn: usize, culled: usize) -> Timing {
+    pub fn from_times(mut ms: Vec<f64>, stats: &FrameStats) -> Timing {
         ms.sort_by(f64::total_cmp);
         let n = ms.len().max(1);
         let at = |q: f64| ms.get(((n - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0);
@@ -44,24 +46,25 @@ impl Timing {
             p95_ms: at(0.95),
             max_ms: at(1.0),
             fps: if median > 0.0 { 1000.0 / median } else { 0.0 },
-            drawn,
-            culled,
+            drawn: stats.drawn,
+            hidden: stats.hidden,
+            culled: stats.culled,
         }
     }
 
     /// One JSON object.
     pub fn to_json(&self) -> String {
         format!(
-            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"culled\": {}}}",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.culled
+            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}}}",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled
         )
     }
 
     /// Human-readable summary.
     pub fn to_text(&self) -> String {
         format!(
-            "{} frames: min {:.2} ms, median {:.2} ms, p95 {:.2} ms, max {:.2} ms — {:.1} fps (sprites drawn {}, culled {})",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.culled
+            "{} frames: min {:.2} ms, median {:.2} ms, p95 {:.2} ms, max {:.2} ms — {:.1} fps (sprites drawn {}, hidden {}, culled {})",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled
         )
     }
 }
@@ -119,7 +122,7 @@ pub fn run(
         times.push(t.elapsed().as_secs_f64() * 1000.0);
         progress(i);
     }
-    Timing::from_times(times, r.stats.drawn, r.stats.culled)
+    Timing::from_times(times, &r.stats)
 }
 
 #[cfg(test)]
@@ -128,7 +131,7 @@ mod tests {
 
     #[test]
     fn timing_quantiles() {
-        let t = Timing::from_times((1..=100).map(|i| i as f64).collect(), 0, 0);
+        let t = Timing::from_times((1..=100).map(|i| i as f64).collect(), &FrameStats::default());
         assert_eq!((t.min_ms, t.max_ms), (1.0, 100.0));
         assert_eq!(t.median_ms, 51.0);
         assert_eq!(t.p95_ms, 95.0);

@@ -1235,7 +1235,7 @@ fn stress_timedemo_of_20000_sprites_and_64_lights() {
     let total = t.elapsed().as_secs_f64();
     eprintln!("stress 20k sprites, 64 lights, 320x180: {} ({total:.2} s with set-up)", timing.to_text());
     assert_eq!(timing.frames, 5);
-    assert!(timing.drawn > 1000, "{}", timing.to_text());
+    assert!(timing.drawn + timing.hidden > 1000, "{}", timing.to_text());
     assert!(timing.median_ms < 5000.0 && total < 60.0, "{} in {total:.1} s", timing.to_text());
 }
 
