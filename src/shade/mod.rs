@@ -105,7 +105,7 @@ impl Mode {
             Mode::Flat => "conventional billboard lighting: one normal (towards the viewer) and light vectors at the support's centre for the whole sprite",
             Mode::Cylinder => "the paper's cylindrical shading support (eq. 1-7 as SPEC 4 reads them), lights culled only where they provably add nothing",
             Mode::CylinderLiteral => "the paper's model with its sub-space test as printed (drops overhead lights, jumps when a light crosses the axis)",
-            Mode::NormalMap => "per-pixel normals from the normal layer and light vectors at each pixel's 3D point from the depth layer: the upper bound; falls back to cylinder without those layers",
+            Mode::NormalMap => "per-pixel normals from the normal layer and light vectors at each pixel's 3D point from the depth layer (a texel whose mean normal is short, its normals spread, shades the mean of the clamp over that spread): the upper bound; falls back to cylinder without those layers",
             Mode::Silhouette => "normals and depth from each view's silhouette alone: each row's opaque run taken as a circle, tilted by how its width and centre change with height; then shaded per pixel like normalmap",
             Mode::Hull => "normals and depth from the visual hull that all K silhouettes carve together (exact per row, normals blended across the hull's facets), derived once per asset; then shaded per pixel like normalmap",
             Mode::HullShadow => "hull, plus self-shadowing: each light is tested against a voxel grid of the visual hull (slower: shades the whole view up front)",
