@@ -94,8 +94,14 @@ const FIRST_BATCH: usize = 32;
 /// Frames a cached morph survives unused.
 const MORPH_CACHE_FRAMES: u64 = 90;
 
-/// Steps of the viewing yaw per reference-view spacing at which views are morphed.
-const MORPH_YAW_STEPS: f64 = 64.0;
+/// Steps of the viewing yaw per radian for a view `width` texels wide: a step of 2/width
+/// radians, so that the quantised yaw is at most 1/width off, which moves a point on the
+/// support's rim (width/2 texels from the axis) by at most half a texel of the level — and
+/// by at most half a pixel on screen, since a level is never shown magnified. Coarse levels
+/// get coarse steps, so that the many small sprites of a frame share their morphs.
+fn yaw_steps_per_radian(width: usize) -> f64 {
+    (width.max(2) as f64 / 2.0).ceil()
+}
 
 /// What fixes a morphed view: the asset, the mode (derived layers), the quantised yaw, the
 /// level. Sprites too small to morph have no key.
@@ -103,13 +109,15 @@ const MORPH_YAW_STEPS: f64 = 64.0;
 struct MorphKey {
     asset: usize,
     mode: Mode,
+    /// The yaw in steps of 1/`steps` of the reference spacing.
     yaw_step: i64,
+    steps: i64,
     level: usize,
 }
 
 impl MorphKey {
     fn phi(&self, views: usize) -> f64 {
-        self.yaw_step as f64 * std::f64::consts::TAU / (views as f64 * MORPH_YAW_STEPS)
+        self.yaw_step as f64 * std::f64::consts::TAU / (views as f64 * self.steps as f64)
     }
 }
 
@@ -118,9 +126,14 @@ fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKe
         return None;
     }
     let s = &scene.sprites[v.id];
-    let k = scene.assets[s.asset].view_count() as f64 * MORPH_YAW_STEPS;
-    let step = (v.phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * k).round() as i64;
-    Some(MorphKey { asset: s.asset, mode: v.mode, yaw_step: step.rem_euclid(k as i64), level: v.level })
+    let asset = &scene.assets[s.asset];
+    let views = asset.view_count();
+    let width = asset.views[0][v.level.min(asset.views[0].len() - 1)].width;
+    // Whole steps per reference spacing, so that reference yaws stay on the grid.
+    let steps = (std::f64::consts::TAU / views as f64 * yaw_steps_per_radian(width)).ceil().max(1.0) as i64;
+    let k = views as i64 * steps;
+    let step = (v.phi.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * k as f64).round() as i64;
+    Some(MorphKey { asset: s.asset, mode: v.mode, yaw_step: step.rem_euclid(k), steps, level: v.level })
 }
 
 /// A sprite's view for this frame: a reference view, or a morph shared with the cache.
@@ -339,8 +352,8 @@ impl Renderer {
     }
 
     /// The view of every visible sprite: reference views borrowed, morphs from the cache or
-    /// computed (in parallel, each distinct key once). The viewing yaw is quantised to 1/64 of
-    /// the reference spacing (0.35° at 16 views) before morphing, so a key fixes the result.
+    /// computed (in parallel, each distinct key once). The viewing yaw is quantised (to 2/width
+    /// radians of the level's width) before morphing, so a key fixes the result.
     fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
         let opts = self.options;
         let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| morph_key(scene, v, &opts)).collect();
