@@ -49,10 +49,10 @@ pub fn linear_to_srgb_table() -> &'static [f32; ENCODE_STEPS + 1] {
 /// NaN and out-of-range values are clamped.
 #[inline]
 pub fn encode_fast(table: &[f32; ENCODE_STEPS + 1], l: f32) -> f32 {
-    let x = (l * ENCODE_STEPS as f32).clamp(0.0, ENCODE_STEPS as f32);
-    // `as usize` saturates and maps NaN to 0, so both indices are always in range.
+    // `max` returns the other operand for NaN, so NaN becomes 0 here without a branch.
+    let x = (l * ENCODE_STEPS as f32).max(0.0).min(ENCODE_STEPS as f32);
     let i = (x as usize).min(ENCODE_STEPS - 1);
-    let f = if x.is_nan() { 0.0 } else { x - i as f32 };
+    let f = x - i as f32;
     table[i] + (table[i + 1] - table[i]) * f
 }
 

@@ -59,11 +59,19 @@ impl<C: Default> ColumnDrawer<C> {
         if !(first < end) {
             return;
         }
+        let (mut first, mut end) = (first as usize, end as usize);
+        if self.occlusion {
+            // Only the rows from the first to the last pixel not yet opaque; none: the column
+            // is hidden and needs no shading set-up at all.
+            let open = |p: &[f32; 4]| p[3] < OPAQUE;
+            let Some(a) = accum[first..end].iter().position(open) else { return };
+            let b = accum[first..end].iter().rposition(open).unwrap_or(a);
+            (first, end) = (first + a, first + b + 1);
+        }
         shader.column(c, &mut self.col);
         let column = &view.albedo[c * view.height..(c + 1) * view.height];
         // Texel row of screen row i: (y_bottom − (i + ½))·rows_per_px, in f32 relative to the
         // first row (the offsets stay small, so f32 is exact enough).
-        let (first, end) = (first as usize, end as usize);
         let r0 = ((hit.y_bottom - (first as f64 + 0.5)) * rows_per_px) as f32;
         let dr = rows_per_px as f32;
         let (lo, hi) = (span.y1 as usize, span.y2 as usize);
