@@ -24,12 +24,26 @@ pub struct ColumnDrawer<C> {
     table: &'static [f32; ENCODE_STEPS + 1],
     /// Skip pixels that are already opaque (front-to-back early out).
     pub occlusion: bool,
+    /// The pixels of the current column to shade: offset from the first row, texel row,
+    /// texel, and the shaded colour.
+    at: Vec<u32>,
+    rows: Vec<u32>,
+    texels: Vec<[f32; 4]>,
+    rgb: Vec<[f32; 3]>,
 }
 
 impl<C: Default> ColumnDrawer<C> {
     /// A drawer with fresh scratch.
     pub fn new(occlusion: bool) -> Self {
-        ColumnDrawer { col: C::default(), table: linear_to_srgb_table(), occlusion }
+        ColumnDrawer {
+            col: C::default(),
+            table: linear_to_srgb_table(),
+            occlusion,
+            at: Vec::new(),
+            rows: Vec::new(),
+            texels: Vec::new(),
+            rgb: Vec::new(),
+        }
     }
 
     /// Draws screen column `x` of `sprite` into `accum` (the column, top row first).
@@ -75,18 +89,31 @@ impl<C: Default> ColumnDrawer<C> {
         let r0 = ((hit.y_bottom - (first as f64 + 0.5)) * rows_per_px) as f32;
         let dr = rows_per_px as f32;
         let (lo, hi) = (span.y1 as usize, span.y2 as usize);
-        for (k, px) in accum[first..end].iter_mut().enumerate() {
+        // In three phases, each a simple loop: the pixels to shade (not yet opaque, texel
+        // covered), their shading (vectorised by the shader), their compositing.
+        let (at, rows, texels) = (&mut self.at, &mut self.rows, &mut self.texels);
+        at.clear();
+        rows.clear();
+        texels.clear();
+        for (k, px) in accum[first..end].iter().enumerate() {
             if self.occlusion && px[3] >= OPAQUE {
                 continue;
             }
             let r = ((r0 - k as f32 * dr).max(0.0) as usize).clamp(lo, hi);
             let texel = column[r];
-            let a = texel[3];
-            if a <= 0.0 {
+            if texel[3] <= 0.0 {
                 continue;
             }
-            let rgb = shader.pixel(&self.col, r, texel);
-            let w = (1.0 - px[3]) * a;
+            at.push(k as u32);
+            rows.push(r as u32);
+            texels.push(texel);
+        }
+        self.rgb.resize(texels.len(), [0.0; 3]);
+        shader.pixels(&self.col, rows, texels, &mut self.rgb);
+        let accum = &mut accum[first..end];
+        for ((&k, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
+            let px = &mut accum[k as usize];
+            let w = (1.0 - px[3]) * texel[3];
             px[0] += w * encode_fast(self.table, rgb[0]);
             px[1] += w * encode_fast(self.table, rgb[1]);
             px[2] += w * encode_fast(self.table, rgb[2]);

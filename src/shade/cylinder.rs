@@ -143,6 +143,36 @@ impl Shader for CylinderShader<'_> {
         }
         eq7_colour(Vec3::new(albedo[0], albedo[1], albedo[2]), self.ambient, lit).to_array()
     }
+
+    /// `pixel` over a run, in chunks of plain arrays (the same operations in the same order,
+    /// so the same values): one loop per light over the chunk's pixels, which vectorises.
+    fn pixels(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        const CHUNK: usize = 64;
+        for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
+            let n = rows.len();
+            let (mut t, mut m, mut inv) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
+            for j in 0..n {
+                let tj =
+                    if col.inv_res == 0.0 { 0.5 } else { ((rows[j] as f32 - col.y1) * col.inv_res).clamp(0.0, 1.0) };
+                t[j] = tj;
+                m[j] = 2.0 * tj - 1.0;
+                inv[j] = 1.0 / (1.0 + m[j] * m[j]).sqrt();
+            }
+            let mut lit = [[0.0f32; CHUNK]; 3];
+            for &([au, bu, al, bl], color) in &col.lights {
+                for j in 0..n {
+                    let d = ((t[j] * (au + m[j] * bu) + (1.0 - t[j]) * (al + m[j] * bl)) * inv[j]).max(0.0);
+                    lit[0][j] += color.x * d;
+                    lit[1][j] += color.y * d;
+                    lit[2][j] += color.z * d;
+                }
+            }
+            for j in 0..n {
+                let a = texels[j];
+                out[j] = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
+            }
+        }
+    }
 }
 
 #[cfg(test)]

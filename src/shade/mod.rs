@@ -22,6 +22,13 @@ pub trait Shader: Sync {
     fn column(&self, c: usize, col: &mut Self::Column);
     /// Linear RGB of the texel in row `r` (from the bottom) of the prepared column.
     fn pixel(&self, col: &Self::Column, r: usize, albedo: [f32; 4]) -> [f32; 3];
+    /// `pixel` for a run of texels of the prepared column (rows `rows`, texels `texels`),
+    /// written to `out[i]`: the same values, in a form the compiler can vectorise.
+    fn pixels(&self, col: &Self::Column, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        for ((o, &r), &t) in out.iter_mut().zip(rows).zip(texels) {
+            *o = self.pixel(col, r as usize, t);
+        }
+    }
 }
 
 /// Which layers of a sprite asset a mode needs.
