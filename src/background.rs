@@ -202,15 +202,24 @@ impl<'a> Background<'a> {
         let n = strip.len() / h.max(1);
         let split = self.horizon_row.min(h);
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
-        for row in 0..split {
-            for (i, (pano, _, horiz)) in cols.iter().enumerate() {
-                let p = &mut strip[i * h + row];
-                if p[3] < OPAQUE {
-                    let c = match self.panorama {
-                        Some(_) => pano.at(row),
-                        None => sky(self.proj.row_slope(row as u32) / horiz),
-                    };
-                    under(p, c);
+        // The sky column by column: each screen column walks down one pair of panorama columns
+        // (stored column-major) and down its own column of the strip.
+        for (i, (pano, _, horiz)) in cols.iter().enumerate() {
+            let column = &mut strip[i * h..i * h + split];
+            match self.panorama {
+                Some(p) => {
+                    for (row, px) in column.iter_mut().enumerate() {
+                        if px[3] < OPAQUE {
+                            under(px, pano.at(p, row));
+                        }
+                    }
+                }
+                None => {
+                    for (row, px) in column.iter_mut().enumerate() {
+                        if px[3] < OPAQUE {
+                            under(px, sky(self.proj.row_slope(row as u32) / horiz));
+                        }
+                    }
                 }
             }
         }
@@ -231,7 +240,7 @@ impl<'a> Background<'a> {
 
     /// What a column needs: its panorama column, its ground direction in tiles per unit depth,
     /// and its horizontal length factor.
-    fn column_setup(&self, col: u32) -> (PanoColumn<'a>, [f32; 2], f64) {
+    fn column_setup(&self, col: u32) -> (PanoColumn, [f32; 2], f64) {
         let slope = self.proj.column_slope(col);
         let dir = self.proj.column_dir(col);
         let horiz = (1.0 + slope * slope).sqrt();
@@ -256,8 +265,7 @@ fn sky(k: f64) -> [f32; 3] {
 }
 
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
-struct PanoColumn<'a> {
-    pano: Option<&'a Panorama>,
+struct PanoColumn {
     c0: usize,
     c1: usize,
     fu: f32,
@@ -266,10 +274,10 @@ struct PanoColumn<'a> {
     dy: f32,
 }
 
-impl<'a> PanoColumn<'a> {
-    fn new(pano: Option<&'a Panorama>, proj: &Projection, dir: glam::DVec2, horiz: f64) -> Self {
+impl PanoColumn {
+    fn new(pano: Option<&Panorama>, proj: &Projection, dir: glam::DVec2, horiz: f64) -> Self {
         let Some(pano) = pano else {
-            return PanoColumn { pano: None, c0: 0, c1: 0, fu: 0.0, y0: 0.0, dy: 0.0 };
+            return PanoColumn { c0: 0, c1: 0, fu: 0.0, y0: 0.0, dy: 0.0 };
         };
         let yaw = (-dir.x).atan2(-dir.y);
         let x = Panorama::u_of_yaw(yaw) * pano.width as f64 - 0.5;
@@ -279,19 +287,13 @@ impl<'a> PanoColumn<'a> {
         let h = pano.height as f64;
         let v0 = pano.v_of_slope(proj.row_slope(0) / horiz);
         let v1 = pano.v_of_slope(proj.row_slope(1) / horiz);
-        PanoColumn {
-            pano: Some(pano),
-            c0,
-            c1,
-            fu: (x - x0) as f32,
-            y0: (v0 * h - 0.5) as f32,
-            dy: ((v1 - v0) * h) as f32,
-        }
+        PanoColumn { c0, c1, fu: (x - x0) as f32, y0: (v0 * h - 0.5) as f32, dy: ((v1 - v0) * h) as f32 }
     }
 
+    /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
+    /// for).
     #[inline]
-    fn at(&self, row: usize) -> [f32; 3] {
-        let Some(pano) = self.pano else { return [0.0; 3] };
+    fn at(&self, pano: &Panorama, row: usize) -> [f32; 3] {
         let h = pano.height;
         let y = (self.y0 + self.dy * row as f32).clamp(0.0, (h - 1) as f32);
         // y ≥ 0: truncation is floor.

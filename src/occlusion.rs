@@ -13,7 +13,7 @@
 use crate::background::OPAQUE;
 
 /// Rows per block of the record.
-pub const BLOCK_ROWS: usize = 8;
+pub const BLOCK_ROWS: usize = 4;
 
 /// Per screen column, which blocks of rows are opaque. Column-major: a strip of columns owns
 /// a contiguous part, as it owns its part of the accumulation buffer.
@@ -94,29 +94,30 @@ mod tests {
 
     #[test]
     fn a_block_is_set_only_when_all_its_rows_are_opaque() {
-        // 20 rows: blocks 0..8, 8..16, 16..20. Rows 4..20 opaque: blocks 1 and 2, not 0.
-        let mut cov = Coverage::new(2, 20);
+        assert_eq!(BLOCK_ROWS, 4, "the cases below are written for blocks of 4 rows");
+        // 18 rows: blocks 0..4, 4..8, 8..12, 12..16, 16..18. Rows 2..18 opaque: blocks 1 to 4.
+        let mut cov = Coverage::new(2, 18);
         let words = cov.words();
-        let col = column(20, 4..20);
-        update_column(&mut cov.bits_mut()[..words], &col, 0, 20);
-        assert_eq!(cov.bits[0], 0b110);
-        assert!(cov.hides((0, 1), (8, 20)));
-        assert!(!cov.hides((0, 1), (7, 20)), "row 7 is in block 0, which is not opaque");
-        assert!(!cov.hides((0, 2), (8, 20)), "column 1 is not opaque");
-        assert!(cov.hides((0, 1), (8, 100)), "rows past the frame are clipped");
+        let col = column(18, 2..18);
+        update_column(&mut cov.bits_mut()[..words], &col, 0, 18);
+        assert_eq!(cov.bits[0], 0b11110);
+        assert!(cov.hides((0, 1), (4, 18)));
+        assert!(!cov.hides((0, 1), (3, 18)), "row 3 is in block 0, which is not opaque");
+        assert!(!cov.hides((0, 2), (4, 18)), "column 1 is not opaque");
+        assert!(cov.hides((0, 1), (4, 100)), "rows past the frame are clipped");
     }
 
     #[test]
     fn masks_cross_word_boundaries() {
-        // 1100 rows: 138 blocks, 3 words per column.
+        // 1100 rows: 275 blocks, 5 words per column.
         let h = 1100;
         let mut cov = Coverage::new(1, h);
-        assert_eq!(cov.words(), 3);
+        assert_eq!(cov.words(), 5);
         let col = column(h, 0..h);
         update_column(cov.bits_mut(), &col, 500, 1100);
-        // Blocks 62..=137 set (row 500 is in block 62).
-        assert!(cov.hides((0, 1), (496, 1100)));
-        assert!(!cov.hides((0, 1), (495, 1100)));
+        // Blocks 125..=274 set (row 500 starts block 125), across words 1 to 4.
+        assert!(cov.hides((0, 1), (500, 1100)));
+        assert!(!cov.hides((0, 1), (499, 1100)));
     }
 
     #[test]
