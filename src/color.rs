@@ -62,6 +62,23 @@ pub fn to_u8(v: f32) -> u8 {
     (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8
 }
 
+/// `to_u8` of each channel of a pixel, in float operations only, so that the four lanes
+/// convert at once: the comparisons send NaN to 0 as `to_u8` does; adding 2²³ rounds to the
+/// nearest integer, one less where that rounded up gives the floor, and the integer is then
+/// the low bits of 2²³ + floor.
+#[inline]
+pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
+    const MAGIC: f32 = 8_388_608.0;
+    p.map(|v| {
+        let v = v * 255.0 + 0.5;
+        let v = if v > 0.0 { v } else { 0.0 };
+        let v = if v < 255.0 { v } else { 255.0 };
+        let r = (v + MAGIC) - MAGIC;
+        let floor = if r > v { r - 1.0 } else { r };
+        (floor + MAGIC).to_bits() as u8
+    })
+}
+
 /// A linear-light RGBA image, row-major, top row first, straight alpha.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearImage {
@@ -125,6 +142,19 @@ pub fn save_rgba8(img: &image::RgbaImage, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pixel_to_u8_is_to_u8_per_channel() {
+        let vals = [f32::NAN, f32::NEG_INFINITY, -1.0, 0.0, 0.001, 0.5 / 255.0, 0.5, 0.999, 1.0, 1.5, f32::INFINITY];
+        for (i, &a) in vals.iter().enumerate() {
+            let p = [a, vals[(i + 3) % vals.len()], vals[(i + 5) % vals.len()], vals[(i + 7) % vals.len()]];
+            assert_eq!(pixel_to_u8(p), p.map(to_u8), "{p:?}");
+        }
+        for k in 0..=100_000 {
+            let v = k as f32 / 100_000.0;
+            assert_eq!(pixel_to_u8([v; 4])[0], to_u8(v), "{v}");
+        }
+    }
 
     #[test]
     fn srgb_round_trip_every_byte() {

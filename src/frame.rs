@@ -9,7 +9,7 @@
 use crate::asset::View;
 use crate::background::Background;
 use crate::camera::{Camera, Projection};
-use crate::color::to_u8;
+use crate::color::pixel_to_u8;
 use crate::cull::Billboard;
 use crate::occlusion::Coverage;
 use crate::raster::{ColumnDrawer, DrawSprite};
@@ -233,9 +233,9 @@ impl Renderer {
                 let bits = cov.bits_mut().par_chunks_mut(STRIP * words);
                 accum.par_chunks_mut(STRIP * h).zip(bits).enumerate().for_each(|(s, (strip, bits))| {
                     let x0 = (s * STRIP) as u32;
-                    draw_strip(&proj, draws, shaders, x0, strip, occlusion);
+                    let touched = draw_strip(&proj, draws, shaders, x0, strip, occlusion);
                     if skip_hidden {
-                        record_coverage(&proj, draws, x0, strip, bits, words);
+                        record_coverage(h, strip, &touched, bits, words);
                     }
                 });
             });
@@ -506,7 +506,11 @@ pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize
     }
 }
 
-/// Draws every sprite that overlaps the strip starting at column `x0`, front to back.
+/// Rows `[first, end)` of each column of a strip that a batch may have drawn into.
+type Touched = Vec<(usize, usize)>;
+
+/// Draws every sprite that overlaps the strip starting at column `x0`, front to back;
+/// returns the rows of each column it may have drawn into.
 fn draw_strip(
     proj: &Projection,
     draws: &[DrawSprite],
@@ -514,23 +518,26 @@ fn draw_strip(
     x0: u32,
     strip: &mut [[f32; 4]],
     occlusion: bool,
-) {
+) -> Touched {
     let h = proj.height as usize;
     let x1 = x0 + (strip.len() / h) as u32;
     let mut d = Drawers::new(occlusion);
+    let mut touched = vec![(h, 0); strip.len() / h];
     for (sprite, shader) in draws.iter().zip(shaders) {
         let (a, b) = sprite.billboard.cols;
         let (lo, hi) = (a.max(x0), b.min(x1));
         if lo >= hi {
             continue;
         }
+        let t = &mut touched;
         match shader {
-            SpriteShader::Unshaded(s) => columns(&mut d.unshaded, proj, sprite, s, lo..hi, x0, strip),
-            SpriteShader::Flat(s) => columns(&mut d.flat, proj, sprite, s, lo..hi, x0, strip),
-            SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip),
-            SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::Unshaded(s) => columns(&mut d.unshaded, proj, sprite, s, lo..hi, x0, strip, t),
+            SpriteShader::Flat(s) => columns(&mut d.flat, proj, sprite, s, lo..hi, x0, strip, t),
+            SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip, t),
+            SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip, t),
         }
     }
+    touched
 }
 
 /// The screen rows `[top, bottom)` a billboard may cover, clipped to the frame.
@@ -540,28 +547,15 @@ fn pixel_rows(proj: &Projection, b: &Billboard) -> (usize, usize) {
     (top.floor().clamp(0.0, h) as usize, bottom.ceil().clamp(0.0, h) as usize)
 }
 
-/// Records, for the strip from column `x0`, the blocks of rows that the batch `draws` made
-/// opaque (only the rows the batch can have touched are looked at).
-fn record_coverage(
-    proj: &Projection,
-    draws: &[DrawSprite],
-    x0: u32,
-    strip: &[[f32; 4]],
-    bits: &mut [u64],
-    words: usize,
-) {
-    let h = proj.height as usize;
-    let x1 = x0 + (strip.len() / h) as u32;
-    let (mut r0, mut r1) = (h, 0);
-    for d in draws.iter().filter(|d| d.billboard.cols.0 < x1 && d.billboard.cols.1 > x0) {
-        let (a, b) = pixel_rows(proj, &d.billboard);
-        (r0, r1) = (r0.min(a), r1.max(b));
-    }
-    for (column, bits) in strip.chunks_exact(h).zip(bits.chunks_exact_mut(words)) {
+/// Records the blocks of rows of a strip's columns that became opaque, looking only at the
+/// rows the batch drew into (`touched`).
+fn record_coverage(h: usize, strip: &[[f32; 4]], touched: &[(usize, usize)], bits: &mut [u64], words: usize) {
+    for ((column, bits), &(r0, r1)) in strip.chunks_exact(h).zip(bits.chunks_exact_mut(words)).zip(touched) {
         crate::occlusion::update_column(bits, column, r0, r1);
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn columns<S: Shader>(
     d: &mut ColumnDrawer<S::Column>,
     proj: &Projection,
@@ -570,11 +564,14 @@ fn columns<S: Shader>(
     cols: std::ops::Range<u32>,
     x0: u32,
     strip: &mut [[f32; 4]],
+    touched: &mut Touched,
 ) {
     let h = proj.height as usize;
     for x in cols {
         let i = (x - x0) as usize;
-        d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]);
+        if let Some((a, b)) = d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]) {
+            touched[i] = (touched[i].0.min(a), touched[i].1.max(b));
+        }
     }
 }
 
@@ -619,7 +616,7 @@ fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
     for (i, col) in cols.chunks_exact(h).enumerate() {
         for (y, a) in col.iter().enumerate() {
             let o = (y * w + x0 + i) * 4;
-            data[o..o + 4].copy_from_slice(&[to_u8(a[0]), to_u8(a[1]), to_u8(a[2]), to_u8(a[3])]);
+            data[o..o + 4].copy_from_slice(&pixel_to_u8(*a));
         }
     }
 }
@@ -628,8 +625,7 @@ fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
 fn pack_strip(strip: &[[f32; 4]], h: usize, rows: &mut [&mut [u8]]) {
     for (y, row) in rows.iter_mut().enumerate() {
         for (x, px) in row.chunks_exact_mut(4).enumerate() {
-            let a = strip[x * h + y];
-            px.copy_from_slice(&[to_u8(a[0]), to_u8(a[1]), to_u8(a[2]), to_u8(a[3])]);
+            px.copy_from_slice(&pixel_to_u8(strip[x * h + y]));
         }
     }
 }

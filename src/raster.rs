@@ -46,7 +46,8 @@ impl<C: Default> ColumnDrawer<C> {
         }
     }
 
-    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first).
+    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first); returns
+    /// the rows `[first, end)` it may have composited into, if any.
     #[inline]
     pub fn draw<S: Shader<Column = C>>(
         &mut self,
@@ -55,14 +56,14 @@ impl<C: Default> ColumnDrawer<C> {
         shader: &S,
         x: u32,
         accum: &mut [[f32; 4]],
-    ) {
-        let Some(hit) = sprite.billboard.hit(proj, x) else { return };
+    ) -> Option<(usize, usize)> {
+        let hit = sprite.billboard.hit(proj, x)?;
         let view = sprite.view;
         let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
-        let Some(span) = view.spans[c] else { return };
+        let span = view.spans[c]?;
         let px_h = hit.y_bottom - hit.y_top;
         if !(px_h > 0.0) {
-            return;
+            return None;
         }
         let rows_per_px = view.height as f64 / px_h;
         // Screen rows whose centre falls on the span's texel rows y1..=y2.
@@ -71,14 +72,14 @@ impl<C: Default> ColumnDrawer<C> {
         let first = (y_lo - 0.5).ceil().max(0.0);
         let end = (y_hi - 0.5).ceil().min(accum.len() as f64);
         if !(first < end) {
-            return;
+            return None;
         }
         let (mut first, mut end) = (first as usize, end as usize);
         if self.occlusion {
             // Only the rows from the first to the last pixel not yet opaque; none: the column
             // is hidden and needs no shading set-up at all.
             let open = |p: &[f32; 4]| p[3] < OPAQUE;
-            let Some(a) = accum[first..end].iter().position(open) else { return };
+            let a = accum[first..end].iter().position(open)?;
             let b = accum[first..end].iter().rposition(open).unwrap_or(a);
             (first, end) = (first + a, first + b + 1);
         }
@@ -119,5 +120,6 @@ impl<C: Default> ColumnDrawer<C> {
             px[2] += w * encode_fast(self.table, rgb[2]);
             px[3] += w;
         }
+        Some((first, end))
     }
 }
