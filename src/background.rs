@@ -204,13 +204,17 @@ impl<'a> Background<'a> {
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
         // The sky column by column: each screen column walks down one pair of panorama columns
         // (stored column-major) and down its own column of the strip.
+        let mut blended = Vec::new();
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
             let column = &mut strip[i * h..i * h + split];
             match self.panorama {
                 Some(p) => {
+                    // The panorama rows the column samples, blended across its two texel
+                    // columns once (the panorama is magnified: rows are shared by pixels).
+                    let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
                     for (row, px) in column.iter_mut().enumerate() {
                         if px[3] < OPAQUE {
-                            under(px, pano.at(p, row));
+                            under(px, pano.at_blended(p, row, first, &blended));
                         }
                     }
                 }
@@ -290,12 +294,49 @@ impl PanoColumn {
         PanoColumn { c0, c1, fu: (x - x0) as f32, y0: (v0 * h - 0.5) as f32, dy: ((v1 - v0) * h) as f32 }
     }
 
+    /// The texel row (minus ½, clamped) that screen row `row` samples.
+    #[inline]
+    fn y(&self, pano: &Panorama, row: usize) -> f32 {
+        (self.y0 + self.dy * row as f32).clamp(0.0, (pano.height - 1) as f32)
+    }
+
+    /// Fills `out` with the panorama rows that screen rows 0..rows sample (and the row below
+    /// each), blended across the column's two texel columns exactly as `at` blends them;
+    /// returns the first of those rows.
+    fn blend_rows(&self, pano: &Panorama, rows: usize, out: &mut Vec<[f32; 3]>) -> Option<usize> {
+        if rows == 0 {
+            return None;
+        }
+        let h = pano.height;
+        // v is linear in the row, so the ends bound the rows sampled.
+        let (a, b) = (self.y(pano, 0) as usize, self.y(pano, rows - 1) as usize);
+        let (lo, hi) = (a.min(b), (a.max(b) + 1).min(h - 1));
+        let t = &pano.texels;
+        out.clear();
+        out.extend((lo..=hi).map(|y| {
+            let (a, b) = (t[self.c0 * h + y], t[self.c1 * h + y]);
+            std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu)
+        }));
+        Some(lo)
+    }
+
+    /// `at` from the rows `blend_rows` blended (`first` the first of them).
+    #[inline]
+    fn at_blended(&self, pano: &Panorama, row: usize, first: usize, blended: &[[f32; 3]]) -> [f32; 3] {
+        let y = self.y(pano, row);
+        let y0 = y as usize;
+        let y1 = (y0 + 1).min(pano.height - 1);
+        let fy = y - y0 as f32;
+        let (top, bot) = (blended[y0 - first], blended[y1 - first]);
+        std::array::from_fn(|k| (top[k] + (bot[k] - top[k]) * fy) * (1.0 / 255.0))
+    }
+
     /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
     /// for).
-    #[inline]
+    #[cfg(test)]
     fn at(&self, pano: &Panorama, row: usize) -> [f32; 3] {
         let h = pano.height;
-        let y = (self.y0 + self.dy * row as f32).clamp(0.0, (h - 1) as f32);
+        let y = self.y(pano, row);
         // y ≥ 0: truncation is floor.
         let y0 = y as usize;
         let y1 = (y0 + 1).min(h - 1);
@@ -321,6 +362,33 @@ mod tests {
         // Turning right by 90° moves a quarter of the width to the right.
         assert!((Panorama::u_of_yaw(-std::f64::consts::FRAC_PI_2) - 0.75).abs() < 1e-12);
         assert!((Panorama::u_of_yaw(std::f64::consts::PI) - 0.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn blended_rows_sample_exactly_as_bilinear() {
+        // A random-ish panorama and the columns of a frame: every sky pixel the same bits.
+        let img = image::RgbaImage::from_fn(64, 32, |x, y| {
+            image::Rgba([(x * 7 + y * 3) as u8, (x * y) as u8, (200 - y) as u8, 255])
+        });
+        let pano = Panorama::from_image(&img, 0.6, 70f32.to_radians());
+        let cam = crate::camera::Camera {
+            position: glam::DVec2::ZERO,
+            eye_height: 1.6,
+            yaw: 0.3,
+            hfov: 70f64.to_radians(),
+            pitch: 0.2,
+        };
+        let proj = cam.projection(40, 50);
+        let mut blended = Vec::new();
+        for col in 0..40 {
+            let dir = proj.column_dir(col);
+            let slope = proj.column_slope(col);
+            let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
+            let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
+            for row in 0..50 {
+                assert_eq!(p.at(&pano, row), p.at_blended(&pano, row, first, &blended), "col {col} row {row}");
+            }
+        }
     }
 
     #[test]
