@@ -423,24 +423,34 @@ impl OutBlock {
 
     /// Copies the block into rows r0..r0 + rows of the columns `out` and clears it.
     fn flush(&mut self, r0: usize, rows: usize, out: &mut Columns) {
-        let w = self.stride;
-        for c in self.lo..self.hi {
-            let dst = &mut out.albedo[c][r0..r0 + rows];
-            for (k, d) in dst.iter_mut().enumerate() {
-                *d = std::mem::take(&mut self.albedo[k * w + c]);
+        let (w, lo, hi) = (self.stride, self.lo, self.hi);
+        if lo >= hi {
+            return;
+        }
+        for c in lo..hi {
+            transpose(&self.albedo, &mut out.albedo[c][r0..r0 + rows], w, c);
+            if let Some(src) = &self.normal {
+                transpose(src, &mut out.normal[c][r0..r0 + rows], w, c);
             }
-            if let Some(src) = &mut self.normal {
-                let dst = &mut out.normal[c][r0..r0 + rows];
-                for (k, d) in dst.iter_mut().enumerate() {
-                    *d = std::mem::take(&mut src[k * w + c]);
-                }
+            transpose(&self.depth, &mut out.depth[c][r0..r0 + rows], w, c);
+        }
+        // Cleared row by row (contiguous) for the next block.
+        for k in 0..rows {
+            self.albedo[k * w + lo..k * w + hi].fill([0.0; 4]);
+            if let Some(n) = &mut self.normal {
+                n[k * w + lo..k * w + hi].fill([0.0; 3]);
             }
-            let dst = &mut out.depth[c][r0..r0 + rows];
-            for (k, d) in dst.iter_mut().enumerate() {
-                *d = std::mem::take(&mut self.depth[k * w + c]);
-            }
+            self.depth[k * w + lo..k * w + hi].fill(0.0);
         }
         (self.lo, self.hi) = (self.w, 0);
+    }
+}
+
+/// Column `c` of a row-major block with row stride `w` into `dst` (one element per row).
+#[inline]
+fn transpose<T: Copy>(src: &[T], dst: &mut [T], w: usize, c: usize) {
+    for (d, s) in dst.iter_mut().zip(src[c..].iter().step_by(w)) {
+        *d = *s;
     }
 }
 
