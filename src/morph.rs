@@ -513,8 +513,6 @@ struct Sample {
     dens: f32,
     m: f32,
     d: f32,
-    /// Depth slope dδ/ds from the texel's normal, if there is a normal layer.
-    slope: Option<f32>,
     c: [f32; 3],
     n: [f32; 3],
 }
@@ -592,6 +590,19 @@ impl<'a> RowWarp<'a> {
         (self.half + u * self.cos + d * self.sin, -u * self.sin + d * self.cos)
     }
 
+    /// The depth slope dδ/ds along the row from a texel's normal: the row's tangent (ds, dδ)
+    /// is normal to n, so dδ/ds = n·r / n·d, at most `MAX_NORMAL_SLOPE` steep.
+    #[inline]
+    fn normal_slope(&self, n: [f32; 3]) -> f32 {
+        let nr = n[0] * self.axes[0] + n[2] * self.axes[1];
+        let nd = n[0] * self.axes[2] + n[2] * self.axes[3];
+        if nd * MAX_NORMAL_SLOPE > nr.abs() {
+            nr / nd
+        } else {
+            MAX_NORMAL_SLOPE.copysign(nr)
+        }
+    }
+
     /// Gathers the covered texels of source rows r0..r0 + rows, one list per row, reading
     /// each column's part of the block contiguously.
     fn load_block(&mut self, r0: usize, rows: usize) {
@@ -609,18 +620,7 @@ impl<'a> RowWarp<'a> {
                 if p[3] <= 0.0 {
                     continue;
                 }
-                let (n, slope) = match self.normal {
-                    Some(nl) => {
-                        let n = nl[i];
-                        // The row's tangent (ds, dδ) is normal to n: dδ/ds = n·r / n·d.
-                        let nr = n[0] * self.axes[0] + n[2] * self.axes[1];
-                        let nd = n[0] * self.axes[2] + n[2] * self.axes[3];
-                        let slope =
-                            if nd * MAX_NORMAL_SLOPE > nr.abs() { nr / nd } else { MAX_NORMAL_SLOPE.copysign(nr) };
-                        (n, Some(slope))
-                    }
-                    None => ([0.0; 3], None),
-                };
+                let n = self.normal.map_or([0.0; 3], |nl| nl[i]);
                 self.rows[k].push(Sample {
                     col: c,
                     a: c as f32,
@@ -628,7 +628,6 @@ impl<'a> RowWarp<'a> {
                     dens: 1.0,
                     m: 0.0,
                     d: self.depth[i] * self.scale,
-                    slope,
                     c: [p[0], p[1], p[2]],
                     n,
                 });
@@ -695,19 +694,19 @@ impl<'a> RowWarp<'a> {
             // Depth slope towards each side: along the joined neighbour; on an unjoined side
             // (silhouette, depth step) the texel's own from its normal, else extrapolated from
             // the other side, else flat.
-            let own = |other: Option<f32>| s.slope.or(other).unwrap_or(0.0);
+            // (The texel's own slope is computed only where it is used.)
+            let slope = || self.normal.map(|_| self.normal_slope(s.n));
+            let own = |other: Option<f32>| slope().or(other).unwrap_or(0.0);
             let (mut left, mut right) =
                 (from_prev.unwrap_or_else(|| own(to_next)), to_next.unwrap_or_else(|| own(from_prev)));
             // The outer side of a partly covered edge texel runs into a silhouette, where a
             // smooth surface turns edge-on: the chord to the neighbour is too flat there, the
             // texel's own normal knows better.
-            if let Some(own) = s.slope {
-                let c = s.col as f32;
-                if s.a > c + 0.02 {
-                    left = own;
-                } else if s.b < c + 0.98 {
-                    right = own;
-                }
+            let c = s.col as f32;
+            if s.a > c + 0.02 {
+                left = slope().unwrap_or(left);
+            } else if s.b < c + 0.98 {
+                right = slope().unwrap_or(right);
             }
             let da = s.d - left * (s.m - s.a);
             let db = s.d + right * (s.b - s.m);
