@@ -45,7 +45,7 @@ echo "| 1 thread instead of 2 (RAYON_NUM_THREADS=1) | $t1 | $(awk -v a="$t1" -v 
 echo
 echo "| morphing | ms/frame | vs all skips on |"
 echo "|---|---|---|"
-for sc in bench-1000 forest; do
+for sc in bench-1000 forest stress; do
   read -r base _ _ _ < <(median "assets/scenes/$sc.toml")
   echo "| $sc, all skips on | $base | 1.00× |"
   row "$sc, --no-hidden-skip" "assets/scenes/$sc.toml" --no-hidden-skip
