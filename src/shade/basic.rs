@@ -102,6 +102,57 @@ impl Shader for NormalMapShader<'_> {
         let lit: Vec3 = self.lights.iter().map(|l| l.color * filtered_lambert(n, l.vector_at(p), &spread)).sum();
         (Vec3::new(albedo[0], albedo[1], albedo[2]) * (Vec3::splat(self.ambient) + lit)).to_array()
     }
+
+    /// `pixel` over a run, in chunks of plain arrays: the texels' normals and points first,
+    /// then one loop per light over the chunk (`ShadeLight::vector_at` and the clamp, written
+    /// out lane by lane: the same operations in the same order, so the same values), which
+    /// vectorises. Texels whose normals spread (`filtered_lambert`), rare, are shaded by
+    /// `pixel` itself.
+    fn pixels(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        const CHUNK: usize = 64;
+        let (s, c) = col.sin_cos;
+        for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
+            let len = rows.len();
+            let mut n = [[0.0f32; CHUNK]; 3];
+            let mut p = [[0.0f32; CHUNK]; 3];
+            let mut spread = [false; CHUNK];
+            for (j, &r) in rows.iter().enumerate() {
+                let r = r as usize;
+                let i = self.view.idx(col.c, r);
+                let nj = rotate_yaw(Vec3::from_array(self.normals[i]), s, c);
+                let h = (r as f32 + 0.5) / self.view.height as f32 * self.height;
+                let pj = col.base + Vec3::Y * h - self.facing.n * (self.depths[i] * self.scale);
+                spread[j] = 1.0 - nj.length_squared() - QUANTISED_SPREAD > 0.0;
+                for k in 0..3 {
+                    (n[k][j], p[k][j]) = (nj[k], pj[k]);
+                }
+            }
+            let mut lit = [[0.0f32; CHUNK]; 3];
+            for l in self.lights {
+                let (q, e, inv_sq) = (l.position, l.intensity, l.inverse_square);
+                for j in 0..len {
+                    let (dx, dy, dz) = (q.x - p[0][j], q.y - p[1][j], q.z - p[2][j]);
+                    let len2 = dx * dx + dy * dy + dz * dz;
+                    let e = if inv_sq { (e / len2).min(super::support::MAX_LIGHT_LENGTH) } else { e };
+                    let k = e / len2.sqrt();
+                    let keep = len2 > 0.0 && len2.is_finite();
+                    let (lx, ly, lz) = if keep { (dx * k, dy * k, dz * k) } else { (0.0, 0.0, 0.0) };
+                    let d = (n[0][j] * lx + n[1][j] * ly + n[2][j] * lz).max(0.0);
+                    lit[0][j] += l.color.x * d;
+                    lit[1][j] += l.color.y * d;
+                    lit[2][j] += l.color.z * d;
+                }
+            }
+            for j in 0..len {
+                let a = texels[j];
+                out[j] = if spread[j] {
+                    self.pixel(col, rows[j] as usize, a)
+                } else {
+                    std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]))
+                };
+            }
+        }
+    }
 }
 
 /// Below this, 1 − |n̄|² is the 8-bit quantisation of a unit normal, not a spread of normals
@@ -253,6 +304,62 @@ mod tests {
         };
         assert!((mk(Vec3::new(10.0, 0.5, 0.0))[0] - 1.0).abs() < 1e-5);
         assert_eq!(mk(Vec3::new(-10.0, 0.5, 0.0))[0], 0.0);
+    }
+
+    #[test]
+    fn normalmap_run_equals_pixel_by_pixel() {
+        // A 3×70 view (more than one chunk of the run): unit normals, short ones (spread),
+        // varied depths; lights of both falloffs, one exactly on a texel's point, one far.
+        let (w, h) = (3usize, 70usize);
+        let mut albedo = Vec::new();
+        let (mut normals, mut depths) = (Vec::new(), Vec::new());
+        for i in 0..w * h {
+            let a = i as f32 * 0.37;
+            let len = if i % 5 == 0 { 0.6 } else { 1.0 };
+            albedo.push([0.2 + 0.5 * (a.sin() * 0.5 + 0.5), 0.4, 0.9, 1.0]);
+            normals.push([a.cos() * len, (0.3 * a).sin() * 0.3 * len, a.sin() * len]);
+            depths.push(0.1 * (0.7 * a).sin());
+        }
+        let v = View::from_rows(w, h, &albedo, Some(&normals), Some(&depths));
+        let light = |p: Vec3, inverse_square: bool| ShadeLight {
+            position: p,
+            intensity: 0.7,
+            color: Vec3::new(1.0, 0.8, 0.6),
+            inverse_square,
+        };
+        let facing = Facing::from_yaw(0.3);
+        // The point of texel (1, 10): x = 0, height 10.5/70·2, depth of that texel.
+        let on_point = Vec3::Y * (10.5 / 70.0 * 2.0) - facing.n * v.depth.as_ref().unwrap()[v.idx(1, 10)];
+        let lights = [
+            light(Vec3::new(3.0, 2.0, 1.0), false),
+            light(Vec3::new(-2.0, 0.5, 2.0), true),
+            light(on_point, true),
+            light(Vec3::new(0.0, 1e6, 0.0), false),
+        ];
+        let sh = NormalMapShader {
+            view: &v,
+            normals: v.normal.as_deref().unwrap(),
+            depths: v.depth.as_deref().unwrap(),
+            facing,
+            yaw: 0.8,
+            radius: 1.0,
+            height: 2.0,
+            scale: 1.0,
+            lights: &lights,
+            ambient: 0.1,
+        };
+        let mut col = NormalMapColumn::default();
+        for c in 0..w {
+            sh.column(c, &mut col);
+            let rows: Vec<u32> = (0..h as u32).rev().collect();
+            let texels: Vec<[f32; 4]> = rows.iter().map(|&r| v.albedo[v.idx(c, r as usize)]).collect();
+            let mut run = vec![[0.0; 3]; rows.len()];
+            sh.pixels(&col, &rows, &texels, &mut run);
+            for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
+                let want = sh.pixel(&col, r as usize, *t);
+                assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "c={c} r={r}: {want:?} vs {got:?}");
+            }
+        }
     }
 
     impl NormalMapShader<'_> {

@@ -264,6 +264,38 @@ mod tests {
     }
 
     #[test]
+    fn cylinder_run_equals_pixel_by_pixel() {
+        use super::super::support::{ShadeLight, SupportMaps};
+        let lights: Vec<ShadeLight> = (0..5)
+            .map(|i| ShadeLight {
+                position: Vec3::new(2.0 - i as f32, 0.5 + i as f32, 1.5 * (i as f32).cos()),
+                intensity: 0.3 + 0.1 * i as f32,
+                color: Vec3::new(1.0, 0.9 - 0.1 * i as f32, 0.7),
+                inverse_square: i % 2 == 1,
+            })
+            .collect();
+        let mut maps = SupportMaps::new(32, 1.0, 2.0, false);
+        maps.update(&lights);
+        let spans: Vec<Option<Span>> = (0..8).map(|c| Some(Span { y1: c, y2: 100 + 3 * c })).collect();
+        let colors: Vec<Vec3> = lights.iter().map(|l| l.color).collect();
+        let f = Facing::from_yaw(-0.7);
+        let sh = CylinderShader { maps: &maps, facing: f, width: 8, spans: &spans, colors: &colors, ambient: 0.1 };
+        let mut col = CylinderColumn::default();
+        for c in 0..8 {
+            sh.column(c, &mut col);
+            // More rows than one chunk, some outside the span (t clamps).
+            let rows: Vec<u32> = (0..150).rev().collect();
+            let texels: Vec<[f32; 4]> = rows.iter().map(|&r| [0.3 + r as f32 / 300.0, 0.5, 0.7, 1.0]).collect();
+            let mut run = vec![[0.0; 3]; rows.len()];
+            sh.pixels(&col, &rows, &texels, &mut run);
+            for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
+                let want = sh.pixel(&col, r as usize, *t);
+                assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "c={c} r={r}");
+            }
+        }
+    }
+
+    #[test]
     fn cull_is_exact_on_the_eq6_normals() {
         // A light vector below and behind: dark for every m in [−1, 1].
         let nc = Vec3::X;
