@@ -92,10 +92,13 @@ impl<C: Default> ColumnDrawer<C> {
         let (lo, hi) = (span.y1 as usize, span.y2 as usize);
         // In three phases, each a simple loop: the pixels to shade (not yet opaque, texel
         // covered), their shading (vectorised by the shader), their compositing.
+        let n = end - first;
         let (at, rows, texels) = (&mut self.at, &mut self.rows, &mut self.texels);
-        at.clear();
-        rows.clear();
-        texels.clear();
+        // Sized for every row, filled up to `m` (no growth checks in the loop).
+        at.resize(n, 0);
+        rows.resize(n, 0);
+        texels.resize(n, [0.0; 4]);
+        let mut m = 0;
         for (k, px) in accum[first..end].iter().enumerate() {
             if self.occlusion && px[3] >= OPAQUE {
                 continue;
@@ -105,11 +108,11 @@ impl<C: Default> ColumnDrawer<C> {
             if texel[3] <= 0.0 {
                 continue;
             }
-            at.push(k as u32);
-            rows.push(r as u32);
-            texels.push(texel);
+            (at[m], rows[m], texels[m]) = (k as u32, r as u32, texel);
+            m += 1;
         }
-        self.rgb.resize(texels.len(), [0.0; 3]);
+        let (at, rows, texels) = (&at[..m], &rows[..m], &texels[..m]);
+        self.rgb.resize(m, [0.0; 3]);
         shader.pixels(&self.col, rows, texels, &mut self.rgb);
         let accum = &mut accum[first..end];
         for ((&k, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
