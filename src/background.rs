@@ -207,6 +207,10 @@ impl<'a> Background<'a> {
         let mut blended = Vec::new();
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
             let column = &mut strip[i * h..i * h + split];
+            // A sky column that sprites cover entirely needs nothing (not even the blend).
+            if column.iter().all(|p| p[3] >= OPAQUE) {
+                continue;
+            }
             match self.panorama {
                 Some(p) => {
                     // The panorama rows the column samples, blended across its two texel

@@ -694,19 +694,22 @@ impl<'a> RowWarp<'a> {
             // Depth slope towards each side: along the joined neighbour; on an unjoined side
             // (silhouette, depth step) the texel's own from its normal, else extrapolated from
             // the other side, else flat.
-            // (The texel's own slope is computed only where it is used.)
-            let slope = || self.normal.map(|_| self.normal_slope(s.n));
-            let own = |other: Option<f32>| slope().or(other).unwrap_or(0.0);
+            // The texel's own slope is computed once, and only where it is used: an unjoined
+            // side or a partly covered edge (below).
+            let c = s.col as f32;
+            let (edge_left, edge_right) = (s.a > c + 0.02, s.b < c + 0.98);
+            let needed = from_prev.is_none() || to_next.is_none() || edge_left || edge_right;
+            let slope = if needed { self.normal.map(|_| self.normal_slope(s.n)) } else { None };
+            let own = |other: Option<f32>| slope.or(other).unwrap_or(0.0);
             let (mut left, mut right) =
                 (from_prev.unwrap_or_else(|| own(to_next)), to_next.unwrap_or_else(|| own(from_prev)));
             // The outer side of a partly covered edge texel runs into a silhouette, where a
             // smooth surface turns edge-on: the chord to the neighbour is too flat there, the
             // texel's own normal knows better.
-            let c = s.col as f32;
-            if s.a > c + 0.02 {
-                left = slope().unwrap_or(left);
-            } else if s.b < c + 0.98 {
-                right = slope().unwrap_or(right);
+            if edge_left {
+                left = slope.unwrap_or(left);
+            } else if edge_right {
+                right = slope.unwrap_or(right);
             }
             let da = s.d - left * (s.m - s.a);
             let db = s.d + right * (s.b - s.m);
