@@ -33,6 +33,25 @@ struct SpriteFile {
     map_resolution: Option<i64>,
 }
 
+/// The longest run of texels of `col` whose alpha is at least [`SOLID`] (the lowest on ties).
+fn longest_solid_run(col: &[[f32; 4]]) -> Option<Span> {
+    let (mut best, mut start): (Option<Span>, Option<usize>) = (None, None);
+    for r in 0..=col.len() {
+        let solid = r < col.len() && col[r][3] >= SOLID;
+        match (solid, start) {
+            (true, None) => start = Some(r),
+            (false, Some(a)) => {
+                if best.is_none_or(|b| r - a > (b.y2 - b.y1 + 1) as usize) {
+                    best = Some(Span { y1: a as u32, y2: (r - 1) as u32 });
+                }
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    best
+}
+
 /// The opaque run of one image column: rows `y1..=y2` from the bottom (SPEC §4, "Spans").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Span {
@@ -63,7 +82,14 @@ pub struct View {
     pub depth: Option<Vec<f32>>,
     /// Per column, the opaque span, or `None` for an empty column.
     pub spans: Vec<Option<Span>>,
+    /// Per column, the longest run of solid texels (alpha at least [`SOLID`]), or `None`:
+    /// what the frame's occlusion record may count as opaque before drawing the view.
+    pub solid: Vec<Option<Span>>,
 }
+
+/// Texel alpha at or above which a texel leaves its pixel opaque whatever lay under it
+/// (stricter than the compositor's opaque threshold, so rounding cannot undo it).
+pub const SOLID: f32 = 1.0 - 1.0 / 1024.0;
 
 impl View {
     /// Index of column `c`, row `r` (from the bottom).
@@ -72,7 +98,7 @@ impl View {
         c * self.height + r
     }
 
-    /// Recomputes the per-column spans from the alpha channel.
+    /// Recomputes the per-column spans and solid runs from the alpha channel.
     pub fn compute_spans(&mut self) {
         let h = self.height;
         self.spans = self
@@ -85,6 +111,8 @@ impl View {
             })
             .collect();
         self.spans.resize(self.width, None);
+        self.solid = self.albedo.chunks_exact(h.max(1)).map(longest_solid_run).collect();
+        self.solid.resize(self.width, None);
     }
 
     /// A view from row-major, top-first data (as images are stored).
@@ -103,6 +131,7 @@ impl View {
             normal: normal.map(|n| (0..width * height).map(|i| n[flip(i / height, i % height)]).collect()),
             depth: depth.map(|d| (0..width * height).map(|i| d[flip(i / height, i % height)]).collect()),
             spans: Vec::new(),
+            solid: Vec::new(),
         };
         v.compute_spans();
         v
@@ -118,6 +147,7 @@ impl View {
             normal: self.normal.as_ref().map(|_| vec![[0.0; 3]; w * h]),
             depth: self.depth.as_ref().map(|_| vec![0.0; w * h]),
             spans: Vec::new(),
+            solid: Vec::new(),
         };
         for c in 0..w {
             for r in 0..h {

@@ -1,8 +1,9 @@
 //! The frame: runs the stages in order and owns what persists between frames.
 //!
-//! scene + camera → cull (`cull`) → view selection and morph (`morph`) → shading set-up
-//! (`shade`, maps cached per sprite) → sprites composited front to back into column strips
-//! (`raster`) → background under them (`background`) → tiny-skia pixmap. Strips are owned by
+//! scene + camera → cull (`cull`) → in depth-ordered batches: hidden sprites skipped and view
+//! selection and morph (`morph`) for the rest, their solid runs recorded (`occlusion`) →
+//! shading set-up (`shade`, maps cached per sprite) → strip by strip: sprites composited front
+//! to back (`raster`), background under them (`background`), packed into the tiny-skia pixmap. Strips are owned by
 //! one task each and sprites are ordered by (depth, id), so any thread count gives the same
 //! bytes; no float is reduced across threads.
 
@@ -157,7 +158,6 @@ pub struct Renderer {
     morphs: HashMap<MorphKey, (Option<Arc<View>>, u64)>,
     frame_no: u64,
     states: Vec<SpriteState>,
-    accum: Vec<[f32; 4]>,
     pub options: RenderOptions,
     pub stats: FrameStats,
 }
@@ -185,7 +185,6 @@ impl Renderer {
             morphs: HashMap::new(),
             frame_no: 0,
             states: (0..scene.sprites.len()).map(|_| SpriteState::default()).collect(),
-            accum: Vec::new(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
         }
@@ -205,50 +204,64 @@ impl Renderer {
 
     /// Renders into `out`, whose size is the frame size.
     ///
-    /// Sprites go in depth-ordered batches (the nearest first, each batch twice the last):
-    /// a batch is morphed and set up in parallel, then drawn into the strips, each strip owned
-    /// by one task, which also records which of its blocks of rows became opaque; a sprite of
-    /// a later batch whose screen rectangle is all opaque is skipped. The background and the
-    /// packing into the pixmap follow, strip by strip.
+    /// Two passes. First the sprites, in depth-ordered batches (the nearest first, each batch
+    /// twice the last): a batch's sprites that nearer ones already hide (by the occlusion
+    /// record) are dropped, the others' views are chosen or morphed in parallel, and their
+    /// solid runs go into the record. Then the frame, strip by strip, each strip owned by one
+    /// task with a buffer of its own: its sprites front to back, the background under them,
+    /// the packing into the pixmap — all while the strip is in the cache.
     pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
         let proj = camera.projection(out.width(), out.height());
         let (w, h) = (proj.width as usize, proj.height as usize);
-        let mut accum = std::mem::take(&mut self.accum);
-        accum.resize(w * h, [0.0; 4]);
-        accum.par_chunks_mut(STRIP * h).for_each(|strip| strip.fill([0.0; 4]));
         let occlusion = self.options.occlusion;
         let skip_hidden = occlusion && self.options.hidden;
         let mut cov = Coverage::new(w, h);
-        let words = cov.words();
         let visible = self.begin_frame(scene, &proj);
-        let (mut start, mut size, mut hidden) = (0, FIRST_BATCH, 0);
+        let (mut kept, mut chosen): (Vec<&Visible>, Vec<Chosen>) = (Vec::new(), Vec::new());
+        let (mut start, mut size) = (0, FIRST_BATCH);
         while start < visible.len() {
             let end = (start + size).min(visible.len());
             let batch: Vec<&Visible> = visible[start..end]
                 .iter()
                 .filter(|v| !(skip_hidden && cov.hides(v.billboard.cols, pixel_rows(&proj, &v.billboard))))
                 .collect();
-            hidden += end - start - batch.len();
-            self.draw_batch(scene, &batch, |draws, shaders| {
-                let bits = cov.bits_mut().par_chunks_mut(STRIP * words);
-                accum.par_chunks_mut(STRIP * h).zip(bits).enumerate().for_each(|(s, (strip, bits))| {
-                    let x0 = (s * STRIP) as u32;
-                    let touched = draw_strip(&proj, draws, shaders, x0, strip, occlusion);
-                    if skip_hidden {
-                        record_coverage(h, strip, &touched, bits, words);
-                    }
-                });
-            });
+            let views = self.choose_views(scene, &batch);
+            if skip_hidden {
+                mark_batch(&mut cov, &proj, &batch, &views);
+            }
+            kept.extend(batch);
+            chosen.extend(views);
             (start, size) = (end, size * 2);
         }
+        let hidden = visible.len() - kept.len();
+        self.draw_strips(scene, &proj, &kept, &chosen, out);
         self.end_frame(scene, &visible, hidden);
-        let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
-        let rows = strip_rows(out.data_mut(), w);
-        accum.par_chunks_mut(STRIP * h).zip(rows).enumerate().for_each(|(s, (strip, mut rows))| {
-            bg.fill_strip((s * STRIP) as u32, h, strip);
-            pack_strip(strip, h, &mut rows);
-        });
-        self.accum = accum;
+    }
+
+    /// The second pass of `render_into`: the frame strip by strip, each strip owned by one
+    /// task, drawn in a buffer of the task's own and packed into `out`.
+    fn draw_strips(&self, scene: &Scene, proj: &Projection, kept: &[&Visible], chosen: &[Chosen], out: &mut Pixmap) {
+        let (w, h) = (proj.width as usize, proj.height as usize);
+        let occlusion = self.options.occlusion;
+        let views = prepare_views(scene, kept, chosen);
+        let states = &self.states;
+        let shaders: Vec<SpriteShader> =
+            kept.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
+        let draws: Vec<DrawSprite> =
+            kept.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        let buckets = strip_buckets(&draws, w);
+        let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+        strip_rows(out.data_mut(), w).into_par_iter().zip(buckets).enumerate().for_each_init(
+            Vec::new,
+            |buf: &mut Vec<[f32; 4]>, (s, (mut rows, order))| {
+                let x0 = s * STRIP;
+                buf.clear();
+                buf.resize(STRIP.min(w - x0) * h, [0.0; 4]);
+                draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, occlusion);
+                bg.fill_strip(x0 as u32, h, buf);
+                pack_strip(buf, h, &mut rows);
+            },
+        );
     }
 
     /// The reference compositor: the same sprites, shaded and resampled by the same code, but
@@ -271,7 +284,7 @@ impl Renderer {
             for i in (0..draws.len()).rev() {
                 let (x0, x1) = draws[i].billboard.cols;
                 let mut layer = vec![[0.0f32; 4]; (x1 - x0) as usize * h];
-                draw_strip(&proj, &draws[i..=i], &shaders[i..=i], x0, &mut layer, false);
+                draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, false);
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
                 blit_columns(&mut pm, &layer, h, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
@@ -327,22 +340,7 @@ impl Renderer {
         draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
     ) -> R {
         let chosen = self.choose_views(scene, batch);
-        let views: Vec<Cow<View>> = batch
-            .par_iter()
-            .zip(&chosen)
-            .map(|(v, chosen)| {
-                // The asset whose layers the mode shades (derived ones for the image-only modes).
-                let s = &scene.sprites[v.id];
-                let asset = scene.assets[s.asset].for_mode(v.mode);
-                let view = Cow::Borrowed(chosen.view());
-                let pose = crate::derive::Pose {
-                    facing_yaw: v.billboard.yaw as f32,
-                    yaw: s.yaw as f32,
-                    scale: s.scale as f32,
-                };
-                crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
-            })
-            .collect();
+        let views = prepare_views(scene, batch, &chosen);
         let states = &self.states;
         let shaders: Vec<SpriteShader> =
             batch.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
@@ -415,6 +413,52 @@ impl Renderer {
         visible.sort_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
         visible
     }
+}
+
+/// The views the sprites are shaded from, set up for their mode (in parallel; most are the
+/// chosen view itself, borrowed).
+fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) -> Vec<Cow<'a, View>> {
+    batch
+        .par_iter()
+        .zip(chosen)
+        .map(|(v, chosen)| {
+            // The asset whose layers the mode shades (derived ones for the image-only modes).
+            let s = &scene.sprites[v.id];
+            let asset = scene.assets[s.asset].for_mode(v.mode);
+            let view = Cow::Borrowed(chosen.view());
+            let pose =
+                crate::derive::Pose { facing_yaw: v.billboard.yaw as f32, yaw: s.yaw as f32, scale: s.scale as f32 };
+            crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
+        })
+        .collect()
+}
+
+/// Records in `cov` what the batch's sprites will make opaque, strip by strip in parallel
+/// (each strip owns its columns of the record).
+fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: &[Chosen]) {
+    let words = cov.words();
+    cov.bits_mut().par_chunks_mut(STRIP * words).enumerate().for_each(|(s, bits)| {
+        let cols = (s * STRIP) as u32..(s * STRIP) as u32 + (bits.len() / words) as u32;
+        for (v, c) in batch.iter().zip(views) {
+            crate::occlusion::mark(bits, words, proj, &v.billboard, c.view(), cols.clone());
+        }
+    });
+}
+
+/// Per strip of a `w`-column frame, the sprites (indices into `draws`, front to back) whose
+/// columns meet it.
+fn strip_buckets(draws: &[DrawSprite], w: usize) -> Vec<Vec<usize>> {
+    let mut buckets = vec![Vec::new(); w.div_ceil(STRIP)];
+    for (i, d) in draws.iter().enumerate() {
+        let (a, b) = d.billboard.cols;
+        let b = (b as usize).min(w);
+        if (a as usize) < b {
+            for bucket in &mut buckets[a as usize / STRIP..b.div_ceil(STRIP)] {
+                bucket.push(i);
+            }
+        }
+    }
+    buckets
 }
 
 fn shader_for<'a>(states: &'a [SpriteState], scene: &Scene, v: &'a Visible, view: &'a View) -> SpriteShader<'a> {
@@ -506,38 +550,34 @@ pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize
     }
 }
 
-/// Rows `[first, end)` of each column of a strip that a batch may have drawn into.
-type Touched = Vec<(usize, usize)>;
-
-/// Draws every sprite that overlaps the strip starting at column `x0`, front to back;
-/// returns the rows of each column it may have drawn into.
+/// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
+/// at column `x0`, where they overlap it.
 fn draw_strip(
     proj: &Projection,
     draws: &[DrawSprite],
     shaders: &[SpriteShader],
+    order: &[usize],
     x0: u32,
     strip: &mut [[f32; 4]],
     occlusion: bool,
-) -> Touched {
+) {
     let h = proj.height as usize;
     let x1 = x0 + (strip.len() / h) as u32;
     let mut d = Drawers::new(occlusion);
-    let mut touched = vec![(h, 0); strip.len() / h];
-    for (sprite, shader) in draws.iter().zip(shaders) {
+    for &i in order {
+        let (sprite, shader) = (&draws[i], &shaders[i]);
         let (a, b) = sprite.billboard.cols;
         let (lo, hi) = (a.max(x0), b.min(x1));
         if lo >= hi {
             continue;
         }
-        let t = &mut touched;
         match shader {
-            SpriteShader::Unshaded(s) => columns(&mut d.unshaded, proj, sprite, s, lo..hi, x0, strip, t),
-            SpriteShader::Flat(s) => columns(&mut d.flat, proj, sprite, s, lo..hi, x0, strip, t),
-            SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip, t),
-            SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip, t),
+            SpriteShader::Unshaded(s) => columns(&mut d.unshaded, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::Flat(s) => columns(&mut d.flat, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::Cylinder(s) => columns(&mut d.cylinder, proj, sprite, s, lo..hi, x0, strip),
+            SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip),
         }
     }
-    touched
 }
 
 /// The screen rows `[top, bottom)` a billboard may cover, clipped to the frame.
@@ -547,15 +587,6 @@ fn pixel_rows(proj: &Projection, b: &Billboard) -> (usize, usize) {
     (top.floor().clamp(0.0, h) as usize, bottom.ceil().clamp(0.0, h) as usize)
 }
 
-/// Records the blocks of rows of a strip's columns that became opaque, looking only at the
-/// rows the batch drew into (`touched`).
-fn record_coverage(h: usize, strip: &[[f32; 4]], touched: &[(usize, usize)], bits: &mut [u64], words: usize) {
-    for ((column, bits), &(r0, r1)) in strip.chunks_exact(h).zip(bits.chunks_exact_mut(words)).zip(touched) {
-        crate::occlusion::update_column(bits, column, r0, r1);
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
 fn columns<S: Shader>(
     d: &mut ColumnDrawer<S::Column>,
     proj: &Projection,
@@ -564,14 +595,11 @@ fn columns<S: Shader>(
     cols: std::ops::Range<u32>,
     x0: u32,
     strip: &mut [[f32; 4]],
-    touched: &mut Touched,
 ) {
     let h = proj.height as usize;
     for x in cols {
         let i = (x - x0) as usize;
-        if let Some((a, b)) = d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]) {
-            touched[i] = (touched[i].0.min(a), touched[i].1.max(b));
-        }
+        d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]);
     }
 }
 
@@ -594,7 +622,6 @@ impl Drawers {
     }
 }
 
-/// Copies the column-major accumulation buffer into the (row-major, premultiplied) pixmap.
 /// Splits the pixmap's rows into per-strip segments: `result[s][y]` is the part of row `y`
 /// that strip `s` covers, so each strip task owns its pixels without sharing a row.
 fn strip_rows(data: &mut [u8], w: usize) -> Vec<Vec<&mut [u8]>> {

@@ -9,7 +9,7 @@
 //!    spans, mip chains).
 //! 2. [`camera`] turns the walker's position and yaw into a [`camera::Projection`].
 //! 3. [`cull`] turns each sprite into a camera-facing [`cull::Billboard`] or drops it.
-//! 4. [`occlusion`] skips the sprites that nearer ones, already drawn, hide entirely.
+//! 4. [`occlusion`] skips the sprites that nearer ones, by their solid runs, will hide entirely.
 //! 5. [`morph`] picks (or morphs) the view for the sprite's viewing yaw.
 //! 6. [`shade`] relights the view: the paper's model (eq. 1–7) and the comparison modes.
 //! 7. [`raster`] composites the shaded sprites front to back into column strips.

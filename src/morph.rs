@@ -227,7 +227,7 @@ pub fn cross_dissolve(a: &View, b: &View, frac: f32) -> View {
             out[i] = (ua * da[i] + ub * db[i]) / alpha;
         }
     }
-    let mut v = View { width: a.width, height: a.height, albedo, normal, depth, spans: Vec::new() };
+    let mut v = View { width: a.width, height: a.height, albedo, normal, depth, spans: Vec::new(), solid: Vec::new() };
     v.compute_spans();
     v
 }
@@ -259,6 +259,7 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
         normal: with_normals.then(|| vec![[0.0; 3]; n]),
         depth: Some(vec![0.0; n]),
         spans: Vec::new(),
+        solid: Vec::new(),
     };
     // Texels per object unit, horizontally: depths are handled in texel widths.
     let scale = w as f32 / (2.0 * radius);

@@ -124,6 +124,7 @@ pub fn derive(asset: &SpriteAsset, kind: DeriveKind) -> SpriteAsset {
                 normal: Some(normal),
                 depth: Some(depth),
                 spans: v.spans.clone(),
+                solid: v.solid.clone(),
             })
         })
         .collect();
