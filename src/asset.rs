@@ -85,6 +85,10 @@ pub struct View {
     /// Per column, the longest run of solid texels (alpha at least [`SOLID`]), or `None`:
     /// what the frame's occlusion record may count as opaque before drawing the view.
     pub solid: Vec<Option<Span>>,
+    /// The albedo packed to four bytes a texel (`color::pack_texel`), same layout: what the
+    /// compositor fetches (a quarter of the memory traffic of the f32 layer; exact for views
+    /// decoded from 8-bit images, within half an 8-bit step for mip levels and morphs).
+    pub packed: Vec<u32>,
 }
 
 /// Texel alpha at or above which a texel leaves its pixel opaque whatever lay under it
@@ -98,7 +102,8 @@ impl View {
         c * self.height + r
     }
 
-    /// Recomputes the per-column spans and solid runs from the alpha channel.
+    /// Recomputes the per-column spans and solid runs from the alpha channel, and the packed
+    /// albedo: to be called whenever the albedo changes.
     pub fn compute_spans(&mut self) {
         let h = self.height;
         self.spans = self
@@ -113,6 +118,7 @@ impl View {
         self.spans.resize(self.width, None);
         self.solid = self.albedo.chunks_exact(h.max(1)).map(longest_solid_run).collect();
         self.solid.resize(self.width, None);
+        self.packed = self.albedo.iter().map(|&p| crate::color::pack_texel(p)).collect();
     }
 
     /// A view from row-major, top-first data (as images are stored).
@@ -132,6 +138,7 @@ impl View {
             depth: depth.map(|d| (0..width * height).map(|i| d[flip(i / height, i % height)]).collect()),
             spans: Vec::new(),
             solid: Vec::new(),
+            packed: Vec::new(),
         };
         v.compute_spans();
         v
@@ -148,6 +155,7 @@ impl View {
             depth: self.depth.as_ref().map(|_| vec![0.0; w * h]),
             spans: Vec::new(),
             solid: Vec::new(),
+            packed: Vec::new(),
         };
         for c in 0..w {
             for r in 0..h {

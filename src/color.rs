@@ -33,6 +33,57 @@ pub fn srgb8_to_linear_table() -> &'static [f32; 256] {
     T.get_or_init(|| std::array::from_fn(|i| srgb_to_linear(i as f32 / 255.0)))
 }
 
+/// A texel (linear RGB, straight alpha, 0..1) packed into four bytes, for the compositor's
+/// fetches: sRGB-encoded colour, each channel the byte whose decoded value is nearest (so a
+/// texel decoded from an 8-bit image packs back to its own bytes), and alpha × 255 rounded.
+/// Little-endian order R, G, B, A; NaN packs as 0.
+pub fn pack_texel(p: [f32; 4]) -> u32 {
+    let (t, enc) = (srgb8_to_linear_table(), linear_to_srgb_table());
+    let code = |v: f32| {
+        let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
+        // The fast encoding is within a fraction of a step: the nearest byte is its rounding
+        // or a neighbour; the decoded values decide (ties go down).
+        let k = to_u8(encode_fast(enc, v)) as usize;
+        let (lo, hi) = (k.saturating_sub(1), (k + 1).min(255));
+        (lo..=hi).fold(lo, |best, j| if (t[j] - v).abs() < (t[best] - v).abs() { j } else { best }) as u32
+    };
+    let a = to_u8(p[3]) as u32;
+    code(p[0]) | code(p[1]) << 8 | code(p[2]) << 16 | a << 24
+}
+
+/// The texel `pack_texel` packed, decoded as an 8-bit image is (`LinearImage::from_rgba8`).
+#[inline]
+pub fn unpack_texel(t: &[f32; 256], p: u32) -> [f32; 4] {
+    [t[(p & 0xff) as usize], t[(p >> 8 & 0xff) as usize], t[(p >> 16 & 0xff) as usize], (p >> 24) as f32 / 255.0]
+}
+
+#[cfg(test)]
+mod pack_tests {
+    use super::*;
+
+    #[test]
+    fn packing_an_8bit_texel_gives_its_own_bytes() {
+        let t = srgb8_to_linear_table();
+        for k in 0..=255u32 {
+            let p = [t[k as usize], t[255 - k as usize], t[(k as usize * 7) % 256], k as f32 / 255.0];
+            let q = pack_texel(p);
+            assert_eq!(q, k | (255 - k) << 8 | ((k * 7) % 256) << 16 | k << 24, "byte {k}");
+            assert_eq!(unpack_texel(t, q), p, "byte {k} decodes to the same floats");
+        }
+    }
+
+    #[test]
+    fn packing_picks_the_nearest_byte() {
+        // Between decoded bytes 100 and 101: just below the midpoint goes to 100, above to 101.
+        let t = srgb8_to_linear_table();
+        let mid = (t[100] + t[101]) / 2.0;
+        assert_eq!(pack_texel([mid - 1e-5, 0.0, 0.0, 0.0]) & 0xff, 100);
+        assert_eq!(pack_texel([mid + 1e-5, 0.0, 0.0, 0.0]) & 0xff, 101);
+        // Out of range and NaN clamp; alpha rounds.
+        assert_eq!(pack_texel([2.0, -1.0, f32::NAN, 0.5]), 255 | 128 << 24);
+    }
+}
+
 /// Number of entries of the encoding table: linear values are quantised to 1/ENCODE_STEPS.
 pub const ENCODE_STEPS: usize = 4096;
 

@@ -227,7 +227,16 @@ pub fn cross_dissolve(a: &View, b: &View, frac: f32) -> View {
             out[i] = (ua * da[i] + ub * db[i]) / alpha;
         }
     }
-    let mut v = View { width: a.width, height: a.height, albedo, normal, depth, spans: Vec::new(), solid: Vec::new() };
+    let mut v = View {
+        width: a.width,
+        height: a.height,
+        albedo,
+        normal,
+        depth,
+        spans: Vec::new(),
+        solid: Vec::new(),
+        packed: Vec::new(),
+    };
     v.compute_spans();
     v
 }
@@ -260,6 +269,7 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
         depth: Some(vec![0.0; n]),
         spans: Vec::new(),
         solid: Vec::new(),
+        packed: Vec::new(),
     };
     // Texels per object unit, horizontally: depths are handled in texel widths.
     let scale = w as f32 / (2.0 * radius);

@@ -8,7 +8,7 @@
 use crate::asset::View;
 use crate::background::OPAQUE;
 use crate::camera::Projection;
-use crate::color::{encode_fast, linear_to_srgb_table, ENCODE_STEPS};
+use crate::color::{encode_fast, linear_to_srgb_table, srgb8_to_linear_table, unpack_texel, ENCODE_STEPS};
 use crate::cull::Billboard;
 use crate::shade::Shader;
 
@@ -22,6 +22,7 @@ pub struct DrawSprite<'a> {
 pub struct ColumnDrawer<C> {
     col: C,
     table: &'static [f32; ENCODE_STEPS + 1],
+    decode: &'static [f32; 256],
     /// Skip pixels that are already opaque (front-to-back early out).
     pub occlusion: bool,
     /// The pixels of the current column to shade: offset from the first row, texel row,
@@ -38,6 +39,7 @@ impl<C: Default> ColumnDrawer<C> {
         ColumnDrawer {
             col: C::default(),
             table: linear_to_srgb_table(),
+            decode: srgb8_to_linear_table(),
             occlusion,
             at: Vec::new(),
             rows: Vec::new(),
@@ -84,7 +86,7 @@ impl<C: Default> ColumnDrawer<C> {
             (first, end) = (first + a, first + b + 1);
         }
         shader.column(c, &mut self.col);
-        let column = &view.albedo[c * view.height..(c + 1) * view.height];
+        let column = &view.packed[c * view.height..(c + 1) * view.height];
         // Texel row of screen row i: (y_bottom − (i + ½))·rows_per_px, in f32 relative to the
         // first row (the offsets stay small, so f32 is exact enough).
         let r0 = ((hit.y_bottom - (first as f64 + 0.5)) * rows_per_px) as f32;
@@ -104,10 +106,11 @@ impl<C: Default> ColumnDrawer<C> {
                 continue;
             }
             let r = ((r0 - k as f32 * dr).max(0.0) as usize).clamp(lo, hi);
-            let texel = column[r];
-            if texel[3] <= 0.0 {
+            let packed = column[r];
+            if packed >> 24 == 0 {
                 continue;
             }
+            let texel = unpack_texel(self.decode, packed);
             (at[m], rows[m], texels[m]) = (k as u32, r as u32, texel);
             m += 1;
         }

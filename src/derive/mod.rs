@@ -125,6 +125,7 @@ pub fn derive(asset: &SpriteAsset, kind: DeriveKind) -> SpriteAsset {
                 depth: Some(depth),
                 spans: v.spans.clone(),
                 solid: v.solid.clone(),
+                packed: v.packed.clone(),
             })
         })
         .collect();
