@@ -33,11 +33,11 @@ struct SpriteFile {
     map_resolution: Option<i64>,
 }
 
-/// The longest run of texels of `col` whose alpha is at least [`SOLID`] (the lowest on ties).
-fn longest_solid_run(col: &[[f32; 4]]) -> Option<Span> {
+/// The longest run of texels of packed column `col` whose alpha is 255 (the lowest on ties).
+fn longest_solid_run(col: &[u32]) -> Option<Span> {
     let (mut best, mut start): (Option<Span>, Option<usize>) = (None, None);
     for r in 0..=col.len() {
-        let solid = r < col.len() && col[r][3] >= SOLID;
+        let solid = r < col.len() && col[r] >> 24 == 255;
         match (solid, start) {
             (true, None) => start = Some(r),
             (false, Some(a)) => {
@@ -82,18 +82,15 @@ pub struct View {
     pub depth: Option<Vec<f32>>,
     /// Per column, the opaque span, or `None` for an empty column.
     pub spans: Vec<Option<Span>>,
-    /// Per column, the longest run of solid texels (alpha at least [`SOLID`]), or `None`:
-    /// what the frame's occlusion record may count as opaque before drawing the view.
+    /// Per column, the longest run of solid texels (packed alpha 255, which the compositor
+    /// draws with alpha exactly 1), or `None`: what the frame's occlusion record counts as
+    /// opaque before drawing the view.
     pub solid: Vec<Option<Span>>,
     /// The albedo packed to four bytes a texel (`color::pack_texel`), same layout: what the
     /// compositor fetches (a quarter of the memory traffic of the f32 layer; exact for views
     /// decoded from 8-bit images, within half an 8-bit step for mip levels and morphs).
     pub packed: Vec<u32>,
 }
-
-/// Texel alpha at or above which a texel leaves its pixel opaque whatever lay under it
-/// (stricter than the compositor's opaque threshold, so rounding cannot undo it).
-pub const SOLID: f32 = 1.0 - 1.0 / 1024.0;
 
 impl View {
     /// Index of column `c`, row `r` (from the bottom).
@@ -116,9 +113,9 @@ impl View {
             })
             .collect();
         self.spans.resize(self.width, None);
-        self.solid = self.albedo.chunks_exact(h.max(1)).map(longest_solid_run).collect();
-        self.solid.resize(self.width, None);
         self.packed = self.albedo.iter().map(|&p| crate::color::pack_texel(p)).collect();
+        self.solid = self.packed.chunks_exact(h.max(1)).map(longest_solid_run).collect();
+        self.solid.resize(self.width, None);
     }
 
     /// A view from row-major, top-first data (as images are stored).

@@ -223,7 +223,7 @@ impl Renderer {
             let end = (start + size).min(visible.len());
             let batch: Vec<&Visible> = visible[start..end]
                 .iter()
-                .filter(|v| !(skip_hidden && cov.hides(v.billboard.cols, pixel_rows(&proj, &v.billboard))))
+                .filter(|v| !(skip_hidden && hidden(scene, &cov, &proj, v, &self.options, &self.morphs)))
                 .collect();
             let views = self.choose_views(scene, &batch);
             if skip_hidden {
@@ -433,6 +433,32 @@ fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) ->
         .collect()
 }
 
+/// Whether nearer sprites (by `cov`) hide every pixel `v` can draw: exactly, through its
+/// view, when that is known without morphing (a reference view, or a morph in the cache);
+/// else every pixel of its billboard.
+fn hidden(
+    scene: &Scene,
+    cov: &Coverage,
+    proj: &Projection,
+    v: &Visible,
+    opts: &RenderOptions,
+    morphs: &HashMap<MorphKey, (Option<Arc<View>>, u64)>,
+) -> bool {
+    match morph_key(scene, v, opts) {
+        Some(key) => match morphs.get(&key) {
+            Some((Some(view), _)) => cov.hides_view(proj, &v.billboard, view),
+            _ => cov.hides_billboard(proj, &v.billboard),
+        },
+        None => {
+            let asset = scene.assets[scene.sprites[v.id].asset].for_mode(v.mode);
+            match crate::morph::select(asset, v.phi, v.level, v.screen_height, opts.morph) {
+                Cow::Borrowed(view) => cov.hides_view(proj, &v.billboard, view),
+                Cow::Owned(_) => cov.hides_billboard(proj, &v.billboard),
+            }
+        }
+    }
+}
+
 /// Records in `cov` what the batch's sprites will make opaque, strip by strip in parallel
 /// (each strip owns its columns of the record).
 fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: &[Chosen]) {
@@ -578,13 +604,6 @@ fn draw_strip(
             SpriteShader::NormalMap(s) => columns(&mut d.normalmap, proj, sprite, s, lo..hi, x0, strip),
         }
     }
-}
-
-/// The screen rows `[top, bottom)` a billboard may cover, clipped to the frame.
-fn pixel_rows(proj: &Projection, b: &Billboard) -> (usize, usize) {
-    let (top, bottom) = b.screen_rows(proj);
-    let h = proj.height as f64;
-    (top.floor().clamp(0.0, h) as usize, bottom.ceil().clamp(0.0, h) as usize)
 }
 
 fn columns<S: Shader>(

@@ -9,19 +9,17 @@
 //! ([`View::solid`]), so the frame can then be drawn strip by strip in one pass, each strip
 //! hot in the cache from its first sprite to its packing.
 //!
-//! The record is coarse and conservative: per screen column, one bit per block of
-//! [`BLOCK_ROWS`] rows, set when a nearer sprite's solid texels cover every pixel of the
-//! block, with a row of margin at each end of a run for rounding. A rectangle is hidden
-//! when every block it touches is set.
+//! The record is exact and conservative: per screen column, one bit per row, set when a
+//! nearer sprite's solid texel will be drawn there (the record maps rows to texels with the
+//! compositor's own arithmetic, [`ColumnMap`]). A sprite is hidden when every row it can
+//! cover in every column it can cover is set.
 
 use crate::asset::View;
 use crate::camera::Projection;
 use crate::cull::Billboard;
+use crate::raster::ColumnMap;
 
-/// Rows per block of the record.
-pub const BLOCK_ROWS: usize = 4;
-
-/// Per screen column, which blocks of rows are opaque. Column-major: a strip of columns owns
+/// Per screen column, which rows will be opaque. Column-major: a strip of columns owns
 /// a contiguous part, as it owns its part of the accumulation buffer.
 #[derive(Clone, Debug, Default)]
 pub struct Coverage {
@@ -33,7 +31,7 @@ pub struct Coverage {
 impl Coverage {
     /// An empty record for a `w`×`h` frame.
     pub fn new(w: usize, h: usize) -> Coverage {
-        let words = h.div_ceil(BLOCK_ROWS).div_ceil(64).max(1);
+        let words = h.div_ceil(64).max(1);
         Coverage { h, words, bits: vec![0; w * words] }
     }
 
@@ -54,7 +52,7 @@ impl Coverage {
         if r0 >= r1 || cols.0 >= cols.1 {
             return true;
         }
-        let (b0, b1) = (r0 / BLOCK_ROWS, (r1 - 1) / BLOCK_ROWS);
+        let (b0, b1) = (r0, r1 - 1);
         (cols.0 as usize..cols.1 as usize)
             .all(|c| c * self.words < self.bits.len() && all_set(&self.bits[c * self.words..][..self.words], b0, b1))
     }
@@ -62,9 +60,8 @@ impl Coverage {
 
 /// Records the pixels that `view`, drawn on `billboard`, will make opaque in screen columns
 /// `cols` (whose record is `bits`, `words` per column, from `cols.start`): in each column, the
-/// screen rows whose texel (as the compositor samples it) lies in the column's solid run,
-/// less one row at each end (the compositor's row arithmetic rounds differently by far less
-/// than a row).
+/// screen rows whose texel, as the compositor samples it ([`ColumnMap`]), lies in the
+/// column's solid run.
 pub fn mark(
     bits: &mut [u64],
     words: usize,
@@ -76,34 +73,47 @@ pub fn mark(
     let h = proj.height as usize;
     let (x0, x1) = (billboard.cols.0.max(cols.start), billboard.cols.1.min(cols.end));
     for x in x0..x1 {
-        let Some(hit) = billboard.hit(proj, x) else { continue };
-        let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
-        let Some(run) = view.solid.get(c).copied().flatten() else { continue };
-        let px_h = hit.y_bottom - hit.y_top;
-        if !(px_h > 0.0) {
-            continue;
-        }
-        let rows_per_px = view.height as f64 / px_h;
-        // Row i samples texel ⌊(y_bottom − i − ½)·rows_per_px⌋: inside the run for
-        // y_bottom − (y2 + 1)/rows_per_px < i + ½ ≤ y_bottom − y1/rows_per_px.
-        let lo = hit.y_bottom - (run.y2 + 1) as f64 / rows_per_px - 0.5;
-        let hi = hit.y_bottom - run.y1 as f64 / rows_per_px - 0.5;
-        let (first, last) = (lo.floor() + 2.0, hi.floor() - 1.0);
-        if !(first <= last) || last < 0.0 || first >= h as f64 {
-            continue;
-        }
-        let (first, end) = (first.max(0.0) as usize, (last as usize + 1).min(h));
-        set_blocks(&mut bits[(x - cols.start) as usize * words..][..words], first, end, h);
+        let Some(map) = ColumnMap::new(proj, billboard, view, x, h) else { continue };
+        let Some(run) = view.solid.get(map.c).copied().flatten() else { continue };
+        let (first, end) = map.rows_sampling(run.y1 as usize, run.y2 as usize);
+        set_rows(&mut bits[(x - cols.start) as usize * words..][..words], first, end);
     }
 }
 
-/// Sets the bits of the blocks that lie wholly inside rows `first..end` (a block cut short
-/// by the frame's bottom edge `h` counts as whole).
-fn set_blocks(bits: &mut [u64], first: usize, end: usize, h: usize) {
-    let b0 = first.div_ceil(BLOCK_ROWS);
-    let b1 = if end == h { h.div_ceil(BLOCK_ROWS) } else { end / BLOCK_ROWS };
-    for b in b0..b1 {
-        bits[b / 64] |= 1u64 << (b % 64);
+/// Sets the bits of rows `first..end`.
+fn set_rows(bits: &mut [u64], first: usize, end: usize) {
+    for r in first..end {
+        bits[r / 64] |= 1u64 << (r % 64);
+    }
+}
+
+impl Coverage {
+    /// Whether every pixel `billboard` can cover is opaque: in each of its columns, the rows
+    /// between the billboard's top and bottom edges there (whatever view it shows: the
+    /// compositor draws inside them). Tighter than the billboard's screen rectangle, whose
+    /// top and bottom are those of its nearest and farthest edges.
+    pub fn hides_billboard(&self, proj: &Projection, billboard: &Billboard) -> bool {
+        let h = self.h as f64;
+        (billboard.cols.0..billboard.cols.1.min(proj.width)).all(|x| {
+            let Some(hit) = billboard.hit(proj, x) else { return true };
+            let (top, bottom) = (hit.y_top.floor().max(0.0), hit.y_bottom.ceil().min(h));
+            if !(top < bottom) {
+                return true;
+            }
+            let (r0, r1) = (top as usize, bottom as usize);
+            all_set(&self.bits[x as usize * self.words..][..self.words], r0, r1 - 1)
+        })
+    }
+}
+
+impl Coverage {
+    /// Whether every pixel that `view`, drawn on `billboard`, would composite into is opaque:
+    /// exact, for a sprite whose view is known before it is chosen (a reference view).
+    pub fn hides_view(&self, proj: &Projection, billboard: &Billboard, view: &View) -> bool {
+        (billboard.cols.0..billboard.cols.1.min(proj.width)).all(|x| {
+            ColumnMap::new(proj, billboard, view, x, self.h)
+                .is_none_or(|m| all_set(&self.bits[x as usize * self.words..][..self.words], m.first, m.end - 1))
+        })
     }
 }
 
@@ -127,39 +137,34 @@ mod tests {
     use proptest::prelude::*;
 
     #[test]
-    fn whole_blocks_inside_the_rows_are_set() {
-        assert_eq!(BLOCK_ROWS, 4, "the cases below are written for blocks of 4 rows");
-        // 18 rows: blocks 0..4, 4..8, 8..12, 12..16, 16..18.
-        let mut bits = [0u64];
-        set_blocks(&mut bits, 2, 15, 18);
-        assert_eq!(bits[0], 0b0110, "rows 2..15 hold blocks 1 and 2 wholly");
-        let mut bits = [0u64];
-        set_blocks(&mut bits, 4, 18, 18);
-        assert_eq!(bits[0], 0b11110, "the short last block counts when the rows reach the bottom");
-        let mut bits = [0u64];
-        set_blocks(&mut bits, 5, 7, 18);
-        assert_eq!(bits[0], 0, "no block lies inside rows 5..7");
+    fn rows_are_set_across_words() {
+        let mut bits = [0u64; 2];
+        set_rows(&mut bits, 2, 5);
+        assert_eq!(bits, [0b11100, 0]);
+        set_rows(&mut bits, 62, 66);
+        assert_eq!(bits, [0b11100 | 3 << 62, 0b11]);
+        assert!(all_set(&bits, 62, 65) && all_set(&bits, 2, 4));
+        assert!(!all_set(&bits, 1, 4) && !all_set(&bits, 4, 62));
     }
 
     #[test]
-    fn hides_needs_every_block_of_every_column() {
+    fn hides_needs_every_row_of_every_column() {
         let mut cov = Coverage::new(2, 18);
         let words = cov.words();
-        set_blocks(&mut cov.bits_mut()[..words], 4, 18, 18);
+        set_rows(&mut cov.bits_mut()[..words], 4, 18);
         assert!(cov.hides((0, 1), (4, 18)));
-        assert!(!cov.hides((0, 1), (3, 18)), "row 3 is in block 0, which is not set");
+        assert!(!cov.hides((0, 1), (3, 18)), "row 3 is not set");
         assert!(!cov.hides((0, 2), (4, 18)), "column 1 is not set");
         assert!(cov.hides((0, 1), (4, 100)), "rows past the frame are clipped");
     }
 
     #[test]
     fn masks_cross_word_boundaries() {
-        // 1100 rows: 275 blocks, 5 words per column.
+        // 1100 rows: 18 words per column.
         let h = 1100;
         let mut cov = Coverage::new(1, h);
-        assert_eq!(cov.words(), 5);
-        set_blocks(cov.bits_mut(), 500, 1100, h);
-        // Blocks 125..=274 set (row 500 starts block 125), across words 1 to 4.
+        assert_eq!(cov.words(), 18);
+        set_rows(cov.bits_mut(), 500, 1100);
         assert!(cov.hides((0, 1), (500, 1100)));
         assert!(!cov.hides((0, 1), (499, 1100)));
     }
@@ -198,7 +203,7 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
-        /// Every block the record sets is opaque once the sprite is drawn alone, whatever the
+        /// Every pixel the record sets is opaque once the sprite is drawn alone, whatever the
         /// sprite's distance (magnified or minified), place and solid runs.
         #[test]
         fn marked_blocks_are_opaque_once_drawn(
@@ -224,8 +229,7 @@ mod tests {
                 let mut column = vec![[0.0f32; 4]; height as usize];
                 drawer.draw(&proj, &sprite, &UnshadedShader, col as u32, &mut column);
                 for (row, p) in column.iter().enumerate() {
-                    let b = row / BLOCK_ROWS;
-                    if cov.bits[col * words + b / 64] >> (b % 64) & 1 == 1 {
+                    if cov.bits[col * words + row / 64] >> (row % 64) & 1 == 1 {
                         prop_assert!(p[3] >= OPAQUE, "column {col} row {row}: alpha {}", p[3]);
                     }
                 }

@@ -18,6 +18,82 @@ pub struct DrawSprite<'a> {
     pub view: &'a View,
 }
 
+/// How screen column `x` samples a sprite's view: the view column, the screen rows
+/// `[first, end)` whose centres fall on the column's span, and the texel row of each. The
+/// compositor and the occlusion record both use it, so that they agree to the bit.
+#[derive(Clone, Copy, Debug)]
+pub struct ColumnMap {
+    /// The view column.
+    pub c: usize,
+    pub first: usize,
+    pub end: usize,
+    /// Texel row coordinate at row `first`, and its step per row down.
+    r0: f32,
+    dr: f32,
+    /// The span's rows.
+    lo: usize,
+    hi: usize,
+}
+
+impl ColumnMap {
+    /// The map of column `x` of a frame `h` rows high, or `None` when the column shows none
+    /// of the view.
+    #[inline]
+    pub fn new(proj: &Projection, billboard: &Billboard, view: &View, x: u32, h: usize) -> Option<ColumnMap> {
+        let hit = billboard.hit(proj, x)?;
+        let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
+        let span = view.spans[c]?;
+        let px_h = hit.y_bottom - hit.y_top;
+        if !(px_h > 0.0) {
+            return None;
+        }
+        let rows_per_px = view.height as f64 / px_h;
+        // Screen rows whose centre falls on the span's texel rows y1..=y2.
+        let y_lo = hit.y_bottom - (span.y2 + 1) as f64 / rows_per_px;
+        let y_hi = hit.y_bottom - span.y1 as f64 / rows_per_px;
+        let first = (y_lo - 0.5).ceil().max(0.0);
+        let end = (y_hi - 0.5).ceil().min(h as f64);
+        if !(first < end) {
+            return None;
+        }
+        // Texel row of screen row i: (y_bottom − (i + ½))·rows_per_px, in f32 relative to the
+        // first row (the offsets stay small, so f32 is exact enough).
+        let r0 = ((hit.y_bottom - (first + 0.5)) * rows_per_px) as f32;
+        let (lo, hi) = (span.y1 as usize, span.y2 as usize);
+        Some(ColumnMap { c, first: first as usize, end: end as usize, r0, dr: rows_per_px as f32, lo, hi })
+    }
+
+    /// The texel row that row `first + k` samples: non-increasing in `k`.
+    #[inline]
+    pub fn texel_row_at(&self, k: usize) -> usize {
+        ((self.r0 - k as f32 * self.dr).max(0.0) as usize).clamp(self.lo, self.hi)
+    }
+
+    /// The rows `[a, b)` of `[first, end)` whose texel rows lie in `lo..=hi` (a run: the
+    /// texel row only falls down the column), found by bisection.
+    pub fn rows_sampling(&self, lo: usize, hi: usize) -> (usize, usize) {
+        let n = self.end - self.first;
+        // The first k whose texel row is at most hi, and the first whose is below lo.
+        let a = partition(n, |k| self.texel_row_at(k) > hi);
+        let b = partition(n, |k| self.texel_row_at(k) >= lo);
+        (self.first + a, self.first + b.max(a))
+    }
+}
+
+/// The first `k` in `0..n` for which `pred` is false (`pred` true then false).
+fn partition(n: usize, pred: impl Fn(usize) -> bool) -> usize {
+    let (mut lo, mut hi) = (0, n);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if pred(mid) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
 /// Per-strip scratch for one shader's column type.
 pub struct ColumnDrawer<C> {
     col: C,
@@ -59,24 +135,9 @@ impl<C: Default> ColumnDrawer<C> {
         x: u32,
         accum: &mut [[f32; 4]],
     ) -> Option<(usize, usize)> {
-        let hit = sprite.billboard.hit(proj, x)?;
+        let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len())?;
         let view = sprite.view;
-        let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
-        let span = view.spans[c]?;
-        let px_h = hit.y_bottom - hit.y_top;
-        if !(px_h > 0.0) {
-            return None;
-        }
-        let rows_per_px = view.height as f64 / px_h;
-        // Screen rows whose centre falls on the span's texel rows y1..=y2.
-        let y_lo = hit.y_bottom - (span.y2 + 1) as f64 / rows_per_px;
-        let y_hi = hit.y_bottom - span.y1 as f64 / rows_per_px;
-        let first = (y_lo - 0.5).ceil().max(0.0);
-        let end = (y_hi - 0.5).ceil().min(accum.len() as f64);
-        if !(first < end) {
-            return None;
-        }
-        let (mut first, mut end) = (first as usize, end as usize);
+        let (mut first, mut end) = (map.first, map.end);
         if self.occlusion {
             // Only the rows from the first to the last pixel not yet opaque; none: the column
             // is hidden and needs no shading set-up at all.
@@ -85,13 +146,10 @@ impl<C: Default> ColumnDrawer<C> {
             let b = accum[first..end].iter().rposition(open).unwrap_or(a);
             (first, end) = (first + a, first + b + 1);
         }
+        let c = map.c;
         shader.column(c, &mut self.col);
         let column = &view.packed[c * view.height..(c + 1) * view.height];
-        // Texel row of screen row i: (y_bottom − (i + ½))·rows_per_px, in f32 relative to the
-        // first row (the offsets stay small, so f32 is exact enough).
-        let r0 = ((hit.y_bottom - (first as f64 + 0.5)) * rows_per_px) as f32;
-        let dr = rows_per_px as f32;
-        let (lo, hi) = (span.y1 as usize, span.y2 as usize);
+        let skip = first - map.first;
         // In three phases, each a simple loop: the pixels to shade (not yet opaque, texel
         // covered), their shading (vectorised by the shader), their compositing.
         let n = end - first;
@@ -105,7 +163,7 @@ impl<C: Default> ColumnDrawer<C> {
             if self.occlusion && px[3] >= OPAQUE {
                 continue;
             }
-            let r = ((r0 - k as f32 * dr).max(0.0) as usize).clamp(lo, hi);
+            let r = map.texel_row_at(skip + k);
             let packed = column[r];
             if packed >> 24 == 0 {
                 continue;

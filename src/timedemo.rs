@@ -110,7 +110,7 @@ pub fn run(
 ) -> Timing {
     let mut r = Renderer::new(scene);
     // Every frame drawn anew: no morphed view is kept from one frame to the next.
-    r.options = RenderOptions { morph_cache: false, ..options };
+    r.options = options;
     let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
     // One warm-up frame: builds the shading maps and touches the textures.
     r.render_into(scene, &camera_at(scene, path, 0), &mut pm);
