@@ -100,12 +100,12 @@ pub struct SkipArgs {
     /// Shade pixels even when sprites in front already made them opaque.
     #[arg(long)]
     pub no_occlusion: bool,
-    /// Morph, set up and draw sprites even when nearer ones already hide their whole screen
-    /// rectangle (changes no pixel; only the time).
+    /// Morph, set up and draw sprites even when nearer ones already hide every pixel they
+    /// could cover (changes no pixel; only the time).
     #[arg(long)]
     pub no_hidden_skip: bool,
-    /// Morph every frame anew instead of keeping morphed views between frames (the timedemo
-    /// never keeps them).
+    /// Morph every frame anew instead of keeping morphed views between frames (changes no
+    /// pixel; only the time: a kept morph is reused only for the same quantised yaw).
     #[arg(long)]
     pub no_morph_cache: bool,
 }

@@ -39,13 +39,13 @@ pub struct RenderOptions {
     pub mips: bool,
     /// Stop shading a pixel once it is opaque (front-to-back early out).
     pub occlusion: bool,
-    /// With `occlusion`: skip, before morphing or setting it up, a sprite whose whole screen
-    /// rectangle nearer sprites already made opaque. Changes no byte.
+    /// With `occlusion`: skip, before morphing or setting it up, a sprite every pixel of which
+    /// nearer sprites will make opaque. Changes no byte.
     pub hidden: bool,
     /// Keep morphed views between frames (keyed by asset, mode, quantised yaw and level), so
     /// that a walk re-morphs only the sprites whose viewing yaw moved. Changes no byte: the
-    /// yaw is quantised whether or not the cache is on. The timedemo turns it off, so that
-    /// every frame is drawn anew.
+    /// yaw is quantised whether or not the cache is on. The timedemo keeps it on, as the
+    /// window does (`--no-morph-cache` to morph every frame anew).
     pub morph_cache: bool,
 }
 

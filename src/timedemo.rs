@@ -1,4 +1,7 @@
-//! Timedemo: renders a camera path headless, every frame drawn anew, and reports ms/frame.
+//! Timedemo: renders a camera path headless, every frame drawn anew (no pixel kept from the
+//! last), and reports ms/frame. Like the window it keeps morphed views and shading maps
+//! between frames, re-making only those whose key (quantised yaw, lights) changed;
+//! `--no-morph-cache` morphs every frame anew.
 //!
 //! Input: a scene, a path (`sway`: the scene camera moved sideways by 0.25·sin(2π·i/60) m;
 //! `orbit`: a circle around the scene's centre), a frame count and render options. Output:
@@ -109,7 +112,6 @@ pub fn run(
     mut progress: impl FnMut(usize),
 ) -> Timing {
     let mut r = Renderer::new(scene);
-    // Every frame drawn anew: no morphed view is kept from one frame to the next.
     r.options = options;
     let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
     // One warm-up frame: builds the shading maps and touches the textures.
