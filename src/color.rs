@@ -38,17 +38,43 @@ pub fn srgb8_to_linear_table() -> &'static [f32; 256] {
 /// texel decoded from an 8-bit image packs back to its own bytes), and alpha × 255 rounded.
 /// Little-endian order R, G, B, A; NaN packs as 0.
 pub fn pack_texel(p: [f32; 4]) -> u32 {
-    let (t, enc) = (srgb8_to_linear_table(), linear_to_srgb_table());
+    let (t, cells) = (srgb8_to_linear_table(), srgb8_cells());
     let code = |v: f32| {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
-        // The fast encoding is within a fraction of a step: the nearest byte is its rounding
-        // or a neighbour; the decoded values decide (ties go down).
-        let k = to_u8(encode_fast(enc, v)) as usize;
-        let (lo, hi) = (k.saturating_sub(1), (k + 1).min(255));
-        (lo..=hi).fold(lo, |best, j| if (t[j] - v).abs() < (t[best] - v).abs() { j } else { best }) as u32
+        // A cell is narrower than the smallest step between decoded bytes: the nearest byte
+        // is the cell's or the next (ties go down).
+        let k = cells[(v * CELLS as f32) as usize] as usize;
+        if k < 255 && v - t[k] > t[k + 1] - v {
+            k as u32 + 1
+        } else {
+            k as u32
+        }
     };
     let a = to_u8(p[3]) as u32;
     code(p[0]) | code(p[1]) << 8 | code(p[2]) << 16 | a << 24
+}
+
+/// Cells of the linear range in `srgb8_cells`.
+const CELLS: usize = 1 << 16;
+
+/// Per cell [i/CELLS, (i+1)/CELLS) of linear light, the byte whose decoded value is nearest
+/// the cell's lower end (ties go down), by search over the decoding table.
+fn srgb8_cells() -> &'static [u8] {
+    static T: OnceLock<Vec<u8>> = OnceLock::new();
+    T.get_or_init(|| {
+        let t = srgb8_to_linear_table();
+        (0..=CELLS)
+            .map(|i| {
+                let v = i as f32 / CELLS as f32;
+                let k = t.partition_point(|&x| x < v).min(255);
+                if k > 0 && v - t[k - 1] <= t[k] - v {
+                    (k - 1) as u8
+                } else {
+                    k as u8
+                }
+            })
+            .collect()
+    })
 }
 
 /// The texel `pack_texel` packed, decoded as an 8-bit image is (`LinearImage::from_rgba8`).
@@ -69,6 +95,17 @@ mod pack_tests {
             let q = pack_texel(p);
             assert_eq!(q, k | (255 - k) << 8 | ((k * 7) % 256) << 16 | k << 24, "byte {k}");
             assert_eq!(unpack_texel(t, q), p, "byte {k} decodes to the same floats");
+        }
+    }
+
+    #[test]
+    fn packing_agrees_with_a_search_of_the_table() {
+        // Values across the range, the dark end densely: the byte nearest by exhaustive search.
+        let t = srgb8_to_linear_table();
+        for i in 0..200_000 {
+            let v = (i as f32 / 200_000.0).powi(3);
+            let best = (0..256).fold(0, |b, k| if (t[k] - v).abs() < (t[b] - v).abs() { k } else { b });
+            assert_eq!(pack_texel([v, 0.0, 0.0, 0.0]) & 0xff, best as u32, "v = {v}");
         }
     }
 

@@ -226,7 +226,8 @@ impl Renderer {
                 .filter(|v| !(skip_hidden && hidden(scene, &cov, &proj, v, &self.options, &self.morphs)))
                 .collect();
             let views = self.choose_views(scene, &batch);
-            if skip_hidden {
+            // The last batch's marks would be read by no later sprite.
+            if skip_hidden && end < visible.len() {
                 mark_batch(&mut cov, &proj, &batch, &views);
             }
             kept.extend(batch);

@@ -80,10 +80,16 @@ pub fn mark(
     }
 }
 
-/// Sets the bits of rows `first..end`.
+/// Sets the bits of rows `first..end`, a word at a time.
 fn set_rows(bits: &mut [u64], first: usize, end: usize) {
-    for r in first..end {
-        bits[r / 64] |= 1u64 << (r % 64);
+    if first >= end {
+        return;
+    }
+    let (w0, w1) = (first / 64, (end - 1) / 64);
+    for (w, word) in bits.iter_mut().enumerate().take(w1 + 1).skip(w0) {
+        let lo = if w == w0 { first % 64 } else { 0 };
+        let hi = if w == w1 { (end - 1) % 64 } else { 63 };
+        *word |= (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
     }
 }
 
