@@ -10,13 +10,16 @@ median() { "$bin" timedemo "$@" --frames "$frames" --json 2>/dev/null | sed -E '
 
 echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1 /proc/loadavg)"
 echo
-echo "| scene | drawn / hidden / culled | ms morphing | ms nearest (--no-morph) | fps nearest |"
-echo "|---|---|---|---|---|"
+p95() { "$bin" timedemo "$@" --frames "$frames" --json 2>/dev/null | sed -E 's/.*"p95_ms": ([0-9.]+).*/\1/'; }
+echo "| scene | drawn / hidden / culled | ms morphing (median / p95) | ms morphing every frame anew (--no-morph-cache) | ms nearest (--no-morph) | fps nearest |"
+echo "|---|---|---|---|---|---|"
 for s in default forest bench-1000; do
-  read -r m _ _ _ < <(median "assets/scenes/$s.toml")
+  m=$(median "assets/scenes/$s.toml" | cut -d' ' -f1)
+  mp=$(p95 "assets/scenes/$s.toml")
+  a=$(median "assets/scenes/$s.toml" --no-morph-cache | cut -d' ' -f1)
   read -r n d h c < <(median "assets/scenes/$s.toml" --no-morph)
   fps=$(awk -v n="$n" 'BEGIN { printf "%.0f", 1000 / n }')
-  echo "| $s | $d / $h / $c | $m | $n | $fps |"
+  echo "| $s | $d / $h / $c | $m / $mp | $a | $n | $fps |"
 done
 
 # bench-1000 plus 10,000 statues behind the camera (which looks along -z from the origin).
@@ -46,7 +49,7 @@ echo
 echo "| morphing | ms/frame | vs all skips on |"
 echo "|---|---|---|"
 for sc in bench-1000 forest stress; do
-  read -r base _ _ _ < <(median "assets/scenes/$sc.toml")
-  echo "| $sc, all skips on | $base | 1.00× |"
-  row "$sc, --no-hidden-skip" "assets/scenes/$sc.toml" --no-hidden-skip
+  read -r base _ _ _ < <(median "assets/scenes/$sc.toml" --no-morph-cache)
+  echo "| $sc, --no-morph-cache, all other skips on | $base | 1.00× |"
+  row "$sc, --no-morph-cache --no-hidden-skip" "assets/scenes/$sc.toml" --no-morph-cache --no-hidden-skip
 done

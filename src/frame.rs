@@ -217,17 +217,25 @@ impl Renderer {
         let skip_hidden = occlusion && self.options.hidden;
         let mut cov = Coverage::new(w, h);
         let visible = self.begin_frame(scene, &proj);
+        // Only a sprite that needs a fresh morph costs enough to be worth testing (one with a
+        // reference view or a kept morph costs little to draw: its hidden pixels are skipped
+        // one by one); the record is kept only while such sprites remain to be tested.
+        let opts = self.options;
+        let fresh: Vec<bool> = visible
+            .iter()
+            .map(|v| skip_hidden && morph_key(scene, v, &opts).is_some_and(|k| !self.morphs.contains_key(&k)))
+            .collect();
+        let last_fresh = fresh.iter().rposition(|&f| f);
         let (mut kept, mut chosen): (Vec<&Visible>, Vec<Chosen>) = (Vec::new(), Vec::new());
         let (mut start, mut size) = (0, FIRST_BATCH);
         while start < visible.len() {
             let end = (start + size).min(visible.len());
-            let batch: Vec<&Visible> = visible[start..end]
-                .iter()
-                .filter(|v| !(skip_hidden && hidden(scene, &cov, &proj, v, &self.options, &self.morphs)))
+            let batch: Vec<&Visible> = (start..end)
+                .filter(|&i| !(fresh[i] && cov.hides_billboard(&proj, &visible[i].billboard)))
+                .map(|i| &visible[i])
                 .collect();
             let views = self.choose_views(scene, &batch);
-            // The last batch's marks would be read by no later sprite.
-            if skip_hidden && end < visible.len() {
+            if last_fresh.is_some_and(|last| end <= last) {
                 mark_batch(&mut cov, &proj, &batch, &views);
             }
             kept.extend(batch);
@@ -432,32 +440,6 @@ fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) ->
             crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
         })
         .collect()
-}
-
-/// Whether nearer sprites (by `cov`) hide every pixel `v` can draw: exactly, through its
-/// view, when that is known without morphing (a reference view, or a morph in the cache);
-/// else every pixel of its billboard.
-fn hidden(
-    scene: &Scene,
-    cov: &Coverage,
-    proj: &Projection,
-    v: &Visible,
-    opts: &RenderOptions,
-    morphs: &HashMap<MorphKey, (Option<Arc<View>>, u64)>,
-) -> bool {
-    match morph_key(scene, v, opts) {
-        Some(key) => match morphs.get(&key) {
-            Some((Some(view), _)) => cov.hides_view(proj, &v.billboard, view),
-            _ => cov.hides_billboard(proj, &v.billboard),
-        },
-        None => {
-            let asset = scene.assets[scene.sprites[v.id].asset].for_mode(v.mode);
-            match crate::morph::select(asset, v.phi, v.level, v.screen_height, opts.morph) {
-                Cow::Borrowed(view) => cov.hides_view(proj, &v.billboard, view),
-                Cow::Owned(_) => cov.hides_billboard(proj, &v.billboard),
-            }
-        }
-    }
 }
 
 /// Records in `cov` what the batch's sprites will make opaque, strip by strip in parallel

@@ -20,7 +20,7 @@ use crate::cull::Billboard;
 use crate::raster::ColumnMap;
 
 /// Per screen column, which rows will be opaque. Column-major: a strip of columns owns
-/// a contiguous part, as it owns its part of the accumulation buffer.
+/// a contiguous part of the record, as it owns its columns of the frame.
 #[derive(Clone, Debug, Default)]
 pub struct Coverage {
     h: usize,
@@ -100,7 +100,7 @@ impl Coverage {
     /// top and bottom are those of its nearest and farthest edges.
     pub fn hides_billboard(&self, proj: &Projection, billboard: &Billboard) -> bool {
         let h = self.h as f64;
-        (billboard.cols.0..billboard.cols.1.min(proj.width)).all(|x| {
+        middle_first(billboard, proj).all(|x| {
             let Some(hit) = billboard.hit(proj, x) else { return true };
             let (top, bottom) = (hit.y_top.floor().max(0.0), hit.y_bottom.ceil().min(h));
             if !(top < bottom) {
@@ -112,15 +112,11 @@ impl Coverage {
     }
 }
 
-impl Coverage {
-    /// Whether every pixel that `view`, drawn on `billboard`, would composite into is opaque:
-    /// exact, for a sprite whose view is known before it is chosen (a reference view).
-    pub fn hides_view(&self, proj: &Projection, billboard: &Billboard, view: &View) -> bool {
-        (billboard.cols.0..billboard.cols.1.min(proj.width)).all(|x| {
-            ColumnMap::new(proj, billboard, view, x, self.h)
-                .is_none_or(|m| all_set(&self.bits[x as usize * self.words..][..self.words], m.first, m.end - 1))
-        })
-    }
+/// A billboard's columns, its middle one first: a sprite that shows at all most often shows
+/// there, so most sprites are found visible at the first column tested.
+fn middle_first(billboard: &Billboard, proj: &Projection) -> impl Iterator<Item = u32> {
+    let (x0, x1) = (billboard.cols.0, billboard.cols.1.min(proj.width));
+    std::iter::once(x0 + (x1.saturating_sub(x0)) / 2).filter(move |&m| m < x1).chain(x0..x1)
 }
 
 /// Whether bits `b0..=b1` of `bits` are all set.

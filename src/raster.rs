@@ -1,6 +1,6 @@
 //! Composite stage: draws prepared sprites into a column-major frame, front to back.
 //!
-//! Input: one screen column's slice of the accumulation buffer (top row first, premultiplied
+//! Input: one screen column of a strip's buffer (top row first, premultiplied
 //! sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
 //! texels composited *under* what is already there (front to back), skipping transparent runs
 //! through the per-column spans and, optionally, pixels that are already opaque.

@@ -271,25 +271,28 @@ fn the_morph_cache_changes_no_byte() {
 
 #[test]
 fn skipping_hidden_sprites_changes_no_byte_for_any_thread_count() {
-    // The dense scene, drawn in depth-ordered batches: sprites that nearer ones hide entirely
-    // are skipped (not morphed, set up or drawn) against drawing every one; 1 and 2 threads.
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
-    let s = spritewalk::scene::load(&p).unwrap();
-    let cam = Camera::from_start(&s.camera);
-    let frame = |hidden: bool, threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| {
-            let mut r = Renderer::new(&s);
-            r.options.hidden = hidden;
-            let f = r.render(&s, &cam, 320, 180).data().to_vec();
-            (f, r.stats)
-        })
-    };
-    let (all, stats_all) = frame(false, 2);
-    let (skipped, stats) = frame(true, 2);
-    assert!(stats.hidden >= 10, "the dense scene hides sprites: {stats:?}");
-    assert_eq!(stats_all.hidden, 0);
-    assert_eq!(stats.drawn + stats.hidden, stats_all.drawn);
-    assert!(all == skipped, "skipping hidden sprites changed the frame");
-    assert!(frame(true, 1).0 == skipped, "one thread differs from two");
+    // The dense scenes, first frames (every morph fresh): sprites that nearer ones hide
+    // entirely are skipped (not morphed, set up or drawn) against drawing every one; 1 and 2
+    // threads.
+    for (name, least, (w, h)) in [("forest", 30, (640, 360)), ("bench-1000", 1, (320, 180))] {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("assets/scenes/{name}.toml"));
+        let s = spritewalk::scene::load(&p).unwrap();
+        let cam = Camera::from_start(&s.camera);
+        let frame = |hidden: bool, threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut r = Renderer::new(&s);
+                r.options.hidden = hidden;
+                let f = r.render(&s, &cam, w, h).data().to_vec();
+                (f, r.stats)
+            })
+        };
+        let (all, stats_all) = frame(false, 2);
+        let (skipped, stats) = frame(true, 2);
+        assert!(stats.hidden >= least, "{name} hides sprites: {stats:?}");
+        assert_eq!(stats_all.hidden, 0);
+        assert_eq!(stats.drawn + stats.hidden, stats_all.drawn);
+        assert!(all == skipped, "skipping hidden sprites changed the {name} frame");
+        assert!(frame(true, 1).0 == skipped, "one thread differs from two in {name}");
+    }
 }
