@@ -3,9 +3,9 @@
 //! scene + camera → cull (`cull`) → in depth-ordered batches: hidden sprites skipped and view
 //! selection and morph (`morph`) for the rest, their solid runs recorded (`occlusion`) →
 //! shading set-up (`shade`, maps cached per sprite) → strip by strip: sprites composited front
-//! to back (`raster`), background under them (`background`), packed into the tiny-skia pixmap. Strips are owned by
-//! one task each and sprites are ordered by (depth, id), so any thread count gives the same
-//! bytes; no float is reduced across threads.
+//! to back (`raster`), background under them (`background`), packed into the tiny-skia
+//! pixmap. Strips are owned by one task each and sprites are ordered by (depth, id), so any
+//! thread count gives the same bytes; no float is reduced across threads.
 
 use crate::asset::View;
 use crate::background::Background;
@@ -176,6 +176,8 @@ struct Visible {
     colors: Vec<Vec3>,
     built: usize,
     rebuilt: usize,
+    /// The key of its morph, if it is morphed (computed once, at set-up).
+    key: Option<MorphKey>,
 }
 
 impl Renderer {
@@ -220,11 +222,8 @@ impl Renderer {
         // Only a sprite that needs a fresh morph costs enough to be worth testing (one with a
         // reference view or a kept morph costs little to draw: its hidden pixels are skipped
         // one by one); the record is kept only while such sprites remain to be tested.
-        let opts = self.options;
-        let fresh: Vec<bool> = visible
-            .iter()
-            .map(|v| skip_hidden && morph_key(scene, v, &opts).is_some_and(|k| !self.morphs.contains_key(&k)))
-            .collect();
+        let fresh: Vec<bool> =
+            visible.iter().map(|v| skip_hidden && v.key.is_some_and(|k| !self.morphs.contains_key(&k))).collect();
         let last_fresh = fresh.iter().rposition(|&f| f);
         let (mut kept, mut chosen): (Vec<&Visible>, Vec<Chosen>) = (Vec::new(), Vec::new());
         let (mut start, mut size) = (0, FIRST_BATCH);
@@ -253,11 +252,7 @@ impl Renderer {
         let (w, h) = (proj.width as usize, proj.height as usize);
         let occlusion = self.options.occlusion;
         let views = prepare_views(scene, kept, chosen);
-        let states = &self.states;
-        let shaders: Vec<SpriteShader> =
-            kept.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
-        let draws: Vec<DrawSprite> =
-            kept.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        let (draws, shaders) = self.plan(scene, kept, &views);
         let buckets = strip_buckets(&draws, w);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         strip_rows(out.data_mut(), w).into_par_iter().zip(buckets).enumerate().for_each_init(
@@ -350,12 +345,20 @@ impl Renderer {
     ) -> R {
         let chosen = self.choose_views(scene, batch);
         let views = prepare_views(scene, batch, &chosen);
-        let states = &self.states;
-        let shaders: Vec<SpriteShader> =
-            batch.iter().zip(&views).map(|(v, view)| shader_for(states, scene, v, view)).collect();
-        let draws: Vec<DrawSprite> =
-            batch.iter().zip(&views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        let (draws, shaders) = self.plan(scene, batch, &views);
         draw(&draws, &shaders)
+    }
+
+    /// What the compositor needs of each sprite: its billboard and view, and its shader.
+    fn plan<'a>(
+        &'a self,
+        scene: &Scene,
+        sprites: &[&'a Visible],
+        views: &'a [Cow<View>],
+    ) -> (Vec<DrawSprite<'a>>, Vec<SpriteShader<'a>>) {
+        let shaders = sprites.iter().zip(views).map(|(v, view)| shader_for(&self.states, scene, v, view)).collect();
+        let draws = sprites.iter().zip(views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
+        (draws, shaders)
     }
 
     /// The view of every visible sprite: reference views borrowed, morphs from the cache or
@@ -363,7 +366,7 @@ impl Renderer {
     /// radians of the level's width) before morphing, so a key fixes the result.
     fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
         let opts = self.options;
-        let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| morph_key(scene, v, &opts)).collect();
+        let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| v.key).collect();
         let mut missing: Vec<MorphKey> =
             keys.iter().flatten().filter(|k| !self.morphs.contains_key(k)).copied().collect();
         missing.sort_unstable();
@@ -543,7 +546,9 @@ fn prepare_sprite(
         }
     }
     let phi = billboard.yaw - s.yaw;
-    Some(Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built, rebuilt })
+    let mut v = Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built, rebuilt, key: None };
+    v.key = morph_key(scene, &v, opts);
+    Some(v)
 }
 
 /// The mip level whose height is the smallest at least the sprite's screen height.

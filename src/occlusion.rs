@@ -103,11 +103,7 @@ impl Coverage {
         middle_first(billboard, proj).all(|x| {
             let Some(hit) = billboard.hit(proj, x) else { return true };
             let (top, bottom) = (hit.y_top.floor().max(0.0), hit.y_bottom.ceil().min(h));
-            if !(top < bottom) {
-                return true;
-            }
-            let (r0, r1) = (top as usize, bottom as usize);
-            all_set(&self.bits[x as usize * self.words..][..self.words], r0, r1 - 1)
+            !(top < bottom) || self.hides((x, x + 1), (top as usize, bottom as usize))
         })
     }
 }
@@ -208,18 +204,22 @@ mod tests {
         /// Every pixel the record sets is opaque once the sprite is drawn alone, whatever the
         /// sprite's distance (magnified or minified), place and solid runs.
         #[test]
-        fn marked_blocks_are_opaque_once_drawn(
-            (w, h) in (1usize..24, 1usize..80),
-            seed in any::<u64>(),
+        fn marked_pixels_are_opaque_once_drawn(
+            (h, runs) in (1usize..80).prop_flat_map(|h| {
+                (Just(h), prop::collection::vec((0..h).prop_flat_map(move |a| (Just(a), a..h)), 1..24))
+            }),
             x in -3.0f64..3.0,
             z in 0.3f64..60.0,
             (width, height) in (8u32..200, 8u32..200),
         ) {
-            let mut rng = seed;
-            let mut next = |n: usize| { rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); (rng >> 33) as usize % n.max(1) };
-            let runs: Vec<(usize, usize)> = (0..w).map(|_| { let a = next(h); (a, a + next(h - a)) }).collect();
-            let v = view(w, h, &runs);
-            let cam = crate::camera::Camera { position: glam::DVec2::ZERO, eye_height: 1.0, yaw: 0.0, hfov: 1.2, pitch: 0.0 };
+            let v = view(runs.len(), h, &runs);
+            let cam = crate::camera::Camera {
+                position: glam::DVec2::ZERO,
+                eye_height: 1.0,
+                yaw: 0.0,
+                hfov: 1.2,
+                pitch: 0.0,
+            };
             let proj = cam.projection(width, height);
             let Some(bb) = Billboard::new(&proj, glam::DVec2::new(x, -z), 0.5, 2.0, true) else { return Ok(()) };
             let mut cov = Coverage::new(width as usize, height as usize);
