@@ -42,6 +42,10 @@ row "--no-hidden-skip" assets/scenes/bench-1000.toml --no-morph --no-hidden-skip
 row "--no-mips" assets/scenes/bench-1000.toml --no-morph --no-mips
 row "10,000 more sprites behind the camera" "$behind" --no-morph
 row "the same with --no-cull" "$behind" --no-morph --no-cull
+# The floor: bench-1000's panorama and ground with no sprite (background and packing only).
+empty=target/bench-empty.toml
+sed -e "s#\.\./#$PWD/assets/#" -e '/^\[\[sprite\]\]/,$d' assets/scenes/bench-1000.toml > "$empty"
+row "no sprite at all (background and packing only)" "$empty"
 t1=$(RAYON_NUM_THREADS=1 median assets/scenes/bench-1000.toml --no-morph | cut -d' ' -f1)
 echo "| 1 thread instead of 2 (RAYON_NUM_THREADS=1) | $t1 | $(awk -v a="$t1" -v b="$base" 'BEGIN { printf "%.2f×", a / b }') |"
 
