@@ -8,6 +8,8 @@
 use crate::asset::decode_png;
 use crate::camera::Projection;
 use crate::error::{Error, Result};
+use crate::rowbits;
+use glam::Vec4;
 use std::path::Path;
 
 /// Accumulated alpha at or above which a pixel counts as opaque: what could still be added
@@ -71,8 +73,9 @@ pub struct TiledTexture {
 struct TexLevel {
     w: usize,
     h: usize,
-    /// sRGB-encoded RGB, row-major.
-    texels: Vec<[f32; 3]>,
+    /// sRGB-encoded RGB, row-major; the fourth lane is 0 (four lanes: one load a texel and
+    /// one vector operation a lerp).
+    texels: Vec<Vec4>,
 }
 
 impl TiledTexture {
@@ -90,7 +93,10 @@ impl TiledTexture {
         let base = TexLevel {
             w: img.width() as usize,
             h: img.height() as usize,
-            texels: img.pixels().map(|p| [p[0] as f32 / 255.0, p[1] as f32 / 255.0, p[2] as f32 / 255.0]).collect(),
+            texels: img
+                .pixels()
+                .map(|p| Vec4::new(p[0] as f32 / 255.0, p[1] as f32 / 255.0, p[2] as f32 / 255.0, 0.0))
+                .collect(),
         };
         let mut levels = vec![base];
         while let Some(l) = levels.last().filter(|l| l.w > 1 || l.h > 1) {
@@ -102,46 +108,43 @@ impl TiledTexture {
 
     /// Sample of level `level` at texture coordinates (u, v) in tiles (wrapping): bilinear
     /// on level 0 (the only level that is ever magnified), nearest on the coarser levels,
-    /// which the per-row level choice keeps minified. No divisions, no libm calls.
+    /// which the per-row level choice keeps minified. No divisions, no libm calls; casts
+    /// through u32 (the values are small and non-negative), which compile to one
+    /// instruction where a cast to or from usize takes several.
     #[inline]
-    fn sample(&self, level: usize, u: f32, v: f32) -> [f32; 3] {
+    fn sample(&self, level: usize, u: f32, v: f32) -> Vec4 {
         let l = &self.levels[level.min(self.levels.len() - 1)];
         let (fu, fv) = (u - u.floor(), v - v.floor());
         if level > 0 {
-            let x = ((fu * l.w as f32) as usize).min(l.w - 1);
-            let y = ((fv * l.h as f32) as usize).min(l.h - 1);
+            let x = ((fu * l.w as f32) as u32 as usize).min(l.w - 1);
+            let y = ((fv * l.h as f32) as u32 as usize).min(l.h - 1);
             return l.texels[y * l.w + x];
         }
         let (x, y) = (fu * l.w as f32 + 0.5, fv * l.h as f32 + 0.5);
         // x, y ≥ 0.5: truncation is floor. Texel i's centre is at i + ½, so the left neighbour
         // of x is ⌊x − ½⌋ = ⌊x + ½⌋ − 1, wrapping at 0.
-        let (xi, yi) = (x as usize, y as usize);
-        let (fx, fy) = (x - xi as f32, y - yi as f32);
+        let (xi, yi) = (x as u32 as usize, y as u32 as usize);
+        let (fx, fy) = (x - xi as u32 as f32, y - yi as u32 as f32);
         let wrap = |i: usize, n: usize| if i == 0 { n - 1 } else { (i - 1).min(n - 1) };
         let (xa, ya) = (wrap(xi, l.w), wrap(yi, l.h));
         let (xb, yb) = (if xa + 1 == l.w { 0 } else { xa + 1 }, if ya + 1 == l.h { 0 } else { ya + 1 });
         let t = |xi: usize, yi: usize| l.texels[yi * l.w + xi];
         let (a, b, c, d) = (t(xa, ya), t(xb, ya), t(xa, yb), t(xb, yb));
-        std::array::from_fn(|k| {
-            let top = a[k] + (b[k] - a[k]) * fx;
-            let bot = c[k] + (d[k] - c[k]) * fx;
-            top + (bot - top) * fy
-        })
+        let top = a + (b - a) * fx;
+        let bot = c + (d - c) * fx;
+        top + (bot - top) * fy
     }
 }
 
 impl TexLevel {
     fn half(&self) -> TexLevel {
         let (w, h) = (self.w.div_ceil(2), self.h.div_ceil(2));
-        let mut texels = vec![[0.0; 3]; w * h];
+        let mut texels = vec![Vec4::ZERO; w * h];
         for y in 0..h {
             for x in 0..w {
-                let mut acc = [0.0f32; 3];
+                let mut acc = Vec4::ZERO;
                 for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                    let p = self.texels[((2 * y + dy) % self.h) * self.w + (2 * x + dx) % self.w];
-                    for k in 0..3 {
-                        acc[k] += p[k] * 0.25;
-                    }
+                    acc += self.texels[((2 * y + dy) % self.h) * self.w + (2 * x + dx) % self.w] * 0.25;
                 }
                 texels[y * w + x] = acc;
             }
@@ -155,7 +158,7 @@ pub struct Background<'a> {
     proj: Projection,
     panorama: Option<&'a Panorama>,
     ground: Option<&'a TiledTexture>,
-    ground_color: [f32; 3],
+    ground_color: Vec4,
     /// Per row: distance along the view axis to the ground (∞ above the horizon).
     row_depth: Vec<f32>,
     /// Per row: ground mip level.
@@ -191,14 +194,16 @@ impl<'a> Background<'a> {
         }
         let eye_uv = [(proj.eye.x.rem_euclid(tile) / tile) as f32, (proj.eye.z.rem_euclid(tile) / tile) as f32];
         let horizon_row = row_depth.iter().position(|z| z.is_finite()).unwrap_or(row_depth.len());
+        let ground_color = Vec4::new(ground_color[0], ground_color[1], ground_color[2], 0.0);
         Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv, horizon_row }
     }
 
     /// Composites the background under a strip of columns starting at `x0`, stored
-    /// column-major with `h` rows each. Rows are the outer loop so that neighbouring pixels
-    /// of a row, which sample neighbouring texels, are done together (the ground texture is
-    /// larger than the cache; walking it down a column misses on every row).
-    pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]]) {
+    /// column-major with `h` rows each, whose opaque pixels are the set bits of `opaque`
+    /// (`words` per column). Ground rows are the outer loop so that neighbouring pixels of a
+    /// row, which sample neighbouring texels, are done together (the ground texture is larger
+    /// than the cache; walking it down a column misses on every row).
+    pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]], opaque: &[u64], words: usize) {
         let n = strip.len() / h.max(1);
         let split = self.horizon_row.min(h);
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
@@ -207,8 +212,9 @@ impl<'a> Background<'a> {
         let mut blended = Vec::new();
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
             let column = &mut strip[i * h..i * h + split];
+            let bits = &opaque[i * words..(i + 1) * words];
             // A sky column that sprites cover entirely needs nothing (not even the blend).
-            if column.iter().all(|p| p[3] >= OPAQUE) {
+            if rowbits::all_set(bits, 0, split) {
                 continue;
             }
             match self.panorama {
@@ -216,15 +222,15 @@ impl<'a> Background<'a> {
                     // The panorama rows the column samples, blended across its two texel
                     // columns once (the panorama is magnified: rows are shared by pixels).
                     let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
-                    for (row, px) in column.iter_mut().enumerate() {
-                        if px[3] < OPAQUE {
+                    for (a, b) in rowbits::clear_runs(bits, 0, split) {
+                        for (row, px) in column.iter_mut().enumerate().take(b).skip(a) {
                             under(px, pano.at_blended(p, row, first, &blended));
                         }
                     }
                 }
                 None => {
-                    for (row, px) in column.iter_mut().enumerate() {
-                        if px[3] < OPAQUE {
+                    for (a, b) in rowbits::clear_runs(bits, 0, split) {
+                        for (row, px) in column.iter_mut().enumerate().take(b).skip(a) {
                             under(px, sky(self.proj.row_slope(row as u32) / horiz));
                         }
                     }
@@ -233,15 +239,16 @@ impl<'a> Background<'a> {
         }
         for row in split..h {
             let (z, level) = (self.row_depth[row], self.row_level[row] as usize);
+            let (word, bit) = (row / 64, row % 64);
             for (i, (_, d, _)) in cols.iter().enumerate() {
-                let p = &mut strip[i * h + row];
-                if p[3] < OPAQUE {
-                    let c = match self.ground {
-                        Some(g) => g.sample(level, self.eye_uv[0] + z * d[0], self.eye_uv[1] + z * d[1]),
-                        None => self.ground_color,
-                    };
-                    under(p, c);
+                if opaque[i * words + word] >> bit & 1 == 1 {
+                    continue;
                 }
+                let c = match self.ground {
+                    Some(g) => g.sample(level, self.eye_uv[0] + z * d[0], self.eye_uv[1] + z * d[1]),
+                    None => self.ground_color,
+                };
+                under(&mut strip[i * h + row], c);
             }
         }
     }
@@ -258,18 +265,20 @@ impl<'a> Background<'a> {
     }
 }
 
-/// Composites colour `c` (opaque) under pixel `p`.
+/// Composites colour `c` (opaque; its fourth lane is ignored) under pixel `p`, in glam's
+/// four-lane vectors (one SSE operation each, where arrays of four compile to shuffles).
 #[inline]
-fn under(p: &mut [f32; 4], c: [f32; 3]) {
-    let w = 1.0 - p[3];
-    *p = [p[0] + w * c[0], p[1] + w * c[1], p[2] + w * c[2], 1.0];
+fn under(p: &mut [f32; 4], c: Vec4) {
+    let v = Vec4::from_array(*p);
+    let q = v + Vec4::splat(1.0 - v.w) * c;
+    *p = q.with_w(1.0).to_array();
 }
 
 /// Sky gradient for scenes without a panorama, by height per unit distance `k`.
-fn sky(k: f64) -> [f32; 3] {
+fn sky(k: f64) -> Vec4 {
     let t = (k.max(0.0).atan() / std::f64::consts::FRAC_PI_2) as f32;
-    let (h, z) = ([0.78, 0.86, 0.95], [0.33, 0.52, 0.84]);
-    std::array::from_fn(|i| h[i] + (z[i] - h[i]) * t.sqrt())
+    let (h, z) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
+    h + (z - h) * t.sqrt()
 }
 
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
@@ -301,38 +310,40 @@ impl PanoColumn {
     /// The texel row (minus ½, clamped) that screen row `row` samples.
     #[inline]
     fn y(&self, pano: &Panorama, row: usize) -> f32 {
-        (self.y0 + self.dy * row as f32).clamp(0.0, (pano.height - 1) as f32)
+        (self.y0 + self.dy * row as u32 as f32).clamp(0.0, (pano.height - 1) as f32)
     }
 
-    /// Fills `out` with the panorama rows that screen rows 0..rows sample (and the row below
-    /// each), blended across the column's two texel columns exactly as `at` blends them;
-    /// returns the first of those rows.
-    fn blend_rows(&self, pano: &Panorama, rows: usize, out: &mut Vec<[f32; 3]>) -> Option<usize> {
+    /// Fills `out` with the panorama rows that screen rows 0..rows sample and the row below
+    /// each (the last row repeated below the image's last), blended across the column's two
+    /// texel columns exactly as `at` blends them; returns the first of those rows.
+    fn blend_rows(&self, pano: &Panorama, rows: usize, out: &mut Vec<Vec4>) -> Option<usize> {
         if rows == 0 {
             return None;
         }
         let h = pano.height;
         // v is linear in the row, so the ends bound the rows sampled.
         let (a, b) = (self.y(pano, 0) as usize, self.y(pano, rows - 1) as usize);
-        let (lo, hi) = (a.min(b), (a.max(b) + 1).min(h - 1));
+        let (lo, hi) = (a.min(b), a.max(b) + 1);
         let t = &pano.texels;
         out.clear();
         out.extend((lo..=hi).map(|y| {
+            let y = y.min(h - 1);
             let (a, b) = (t[self.c0 * h + y], t[self.c1 * h + y]);
-            std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu)
+            Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu))
         }));
         Some(lo)
     }
 
-    /// `at` from the rows `blend_rows` blended (`first` the first of them).
+    /// `at` from the rows `blend_rows` blended (`first` the first of them). Four lanes, so
+    /// that the lerp is one vector operation (the fourth is ignored).
     #[inline]
-    fn at_blended(&self, pano: &Panorama, row: usize, first: usize, blended: &[[f32; 3]]) -> [f32; 3] {
+    fn at_blended(&self, pano: &Panorama, row: usize, first: usize, blended: &[Vec4]) -> Vec4 {
         let y = self.y(pano, row);
-        let y0 = y as usize;
-        let y1 = (y0 + 1).min(pano.height - 1);
-        let fy = y - y0 as f32;
-        let (top, bot) = (blended[y0 - first], blended[y1 - first]);
-        std::array::from_fn(|k| (top[k] + (bot[k] - top[k]) * fy) * (1.0 / 255.0))
+        let y0 = y as u32 as usize;
+        let fy = y - y0 as u32 as f32;
+        // The row below y0, clamped to the image, is the next blended row (see `blend_rows`).
+        let (top, bot) = (blended[y0 - first], blended[y0 + 1 - first]);
+        (top + (bot - top) * fy) * (1.0 / 255.0)
     }
 
     /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
@@ -390,7 +401,11 @@ mod tests {
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
             let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
             for row in 0..50 {
-                assert_eq!(p.at(&pano, row), p.at_blended(&pano, row, first, &blended), "col {col} row {row}");
+                assert_eq!(
+                    p.at(&pano, row),
+                    p.at_blended(&pano, row, first, &blended).truncate().to_array(),
+                    "col {col} row {row}"
+                );
             }
         }
     }

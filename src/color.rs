@@ -156,15 +156,27 @@ pub fn to_u8(v: f32) -> u8 {
 /// the low bits of 2²³ + floor.
 #[inline]
 pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
+    p.map(channel_to_u8)
+}
+
+/// One lane of `pixel_to_u8`.
+#[inline(always)]
+fn channel_to_u8(v: f32) -> u8 {
     const MAGIC: f32 = 8_388_608.0;
-    p.map(|v| {
-        let v = v * 255.0 + 0.5;
-        let v = if v > 0.0 { v } else { 0.0 };
-        let v = if v < 255.0 { v } else { 255.0 };
-        let r = (v + MAGIC) - MAGIC;
-        let floor = if r > v { r - 1.0 } else { r };
-        (floor + MAGIC).to_bits() as u8
-    })
+    let v = v * 255.0 + 0.5;
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < 255.0 { v } else { 255.0 };
+    let r = (v + MAGIC) - MAGIC;
+    let floor = if r > v { r - 1.0 } else { r };
+    (floor + MAGIC).to_bits() as u8
+}
+
+/// `pixel_to_u8` of every pixel of `src` into `dst` (the same length): one flat loop over
+/// the channels, which the compiler vectorises across pixels.
+pub fn pixels_to_u8(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
+    for (o, &v) in dst.as_flattened_mut().iter_mut().zip(src.as_flattened()) {
+        *o = channel_to_u8(v);
+    }
 }
 
 /// A linear-light RGBA image, row-major, top row first, straight alpha.
@@ -242,6 +254,11 @@ mod tests {
             let v = k as f32 / 100_000.0;
             assert_eq!(pixel_to_u8([v; 4])[0], to_u8(v), "{v}");
         }
+        let src: Vec<[f32; 4]> =
+            (0..1000).map(|k| std::array::from_fn(|c| (k * 4 + c) as f32 / 3000.0 - 0.1)).collect();
+        let mut dst = vec![[0u8; 4]; src.len()];
+        pixels_to_u8(&src, &mut dst);
+        assert!(src.iter().zip(&dst).all(|(p, q)| pixel_to_u8(*p) == *q), "the flat loop is the per-pixel one");
     }
 
     #[test]

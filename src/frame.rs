@@ -255,15 +255,15 @@ impl Renderer {
         let (draws, shaders) = self.plan(scene, kept, &views);
         let buckets = strip_buckets(&draws, w);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
+        let words = h.div_ceil(64);
         strip_rows(out.data_mut(), w).into_par_iter().zip(buckets).enumerate().for_each_init(
-            Vec::new,
-            |buf: &mut Vec<[f32; 4]>, (s, (mut rows, order))| {
+            StripBuffer::default,
+            |buf: &mut StripBuffer, (s, (mut rows, order))| {
                 let x0 = s * STRIP;
-                buf.clear();
-                buf.resize(STRIP.min(w - x0) * h, [0.0; 4]);
+                buf.reset(STRIP.min(w - x0), h);
                 draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, occlusion);
-                bg.fill_strip(x0 as u32, h, buf);
-                pack_strip(buf, h, &mut rows);
+                bg.fill_strip(x0 as u32, h, &mut buf.pixels, &buf.opaque, words);
+                pack_strip(&buf.pixels, h, &mut buf.bytes, &mut rows);
             },
         );
     }
@@ -277,20 +277,20 @@ impl Renderer {
         let bg = Background::new(&proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let mut out = Pixmap::new(proj.width, proj.height).expect("a non-zero frame size");
         let h = proj.height as usize;
-        let mut column = vec![[0.0f32; 4]; STRIP * h];
+        let mut strip = StripBuffer::default();
         for s in 0..(proj.width as usize).div_ceil(STRIP) {
-            let n = STRIP.min(proj.width as usize - s * STRIP);
-            column[..n * h].fill([0.0; 4]);
-            bg.fill_strip((s * STRIP) as u32, h, &mut column[..n * h]);
-            blit_columns(&mut out, &column[..n * h], h, s * STRIP);
+            strip.reset(STRIP.min(proj.width as usize - s * STRIP), h);
+            bg.fill_strip((s * STRIP) as u32, h, &mut strip.pixels, &strip.opaque, h.div_ceil(64));
+            blit_columns(&mut out, &strip.pixels, h, s * STRIP);
         }
         self.with_plan(scene, &proj, |draws, shaders| {
             for i in (0..draws.len()).rev() {
                 let (x0, x1) = draws[i].billboard.cols;
-                let mut layer = vec![[0.0f32; 4]; (x1 - x0) as usize * h];
+                let mut layer = StripBuffer::default();
+                layer.reset((x1 - x0) as usize, h);
                 draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, false);
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
-                blit_columns(&mut pm, &layer, h, 0);
+                blit_columns(&mut pm, &layer.pixels, h, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
                 out.draw_pixmap(x0 as i32, 0, pm.as_ref(), &paint, tiny_skia::Transform::identity(), None);
             }
@@ -564,6 +564,26 @@ pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize
     }
 }
 
+/// A strip of columns being drawn: its pixels (column-major, premultiplied) and, per column,
+/// a bit per row set once the pixel is opaque.
+#[derive(Default)]
+struct StripBuffer {
+    pixels: Vec<[f32; 4]>,
+    opaque: Vec<u64>,
+    /// The pixels quantised, before they are transposed into the pixmap's rows.
+    bytes: Vec<[u8; 4]>,
+}
+
+impl StripBuffer {
+    /// Clears the buffer to `n` transparent columns of `h` rows.
+    fn reset(&mut self, n: usize, h: usize) {
+        self.pixels.clear();
+        self.pixels.resize(n * h, [0.0; 4]);
+        self.opaque.clear();
+        self.opaque.resize(n * h.div_ceil(64), 0);
+    }
+}
+
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
 /// at column `x0`, where they overlap it.
 fn draw_strip(
@@ -572,11 +592,11 @@ fn draw_strip(
     shaders: &[SpriteShader],
     order: &[usize],
     x0: u32,
-    strip: &mut [[f32; 4]],
+    strip: &mut StripBuffer,
     occlusion: bool,
 ) {
     let h = proj.height as usize;
-    let x1 = x0 + (strip.len() / h) as u32;
+    let x1 = x0 + (strip.pixels.len() / h) as u32;
     let mut d = Drawers::new(occlusion);
     for &i in order {
         let (sprite, shader) = (&draws[i], &shaders[i]);
@@ -601,12 +621,12 @@ fn columns<S: Shader>(
     shader: &S,
     cols: std::ops::Range<u32>,
     x0: u32,
-    strip: &mut [[f32; 4]],
+    strip: &mut StripBuffer,
 ) {
-    let h = proj.height as usize;
+    let (h, words) = (proj.height as usize, (proj.height as usize).div_ceil(64));
     for x in cols {
         let i = (x - x0) as usize;
-        d.draw(proj, sprite, shader, x, &mut strip[i * h..(i + 1) * h]);
+        d.draw(proj, sprite, shader, x, &mut strip.pixels[i * h..(i + 1) * h], &mut strip.opaque[i * words..][..words]);
     }
 }
 
@@ -655,11 +675,15 @@ fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
     }
 }
 
-/// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments.
-fn pack_strip(strip: &[[f32; 4]], h: usize, rows: &mut [&mut [u8]]) {
+/// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments:
+/// first in the strip's own order (a flat loop that vectorises), then transposed 4 bytes a
+/// pixel.
+fn pack_strip(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, rows: &mut [&mut [u8]]) {
+    bytes.resize(strip.len(), [0; 4]);
+    crate::color::pixels_to_u8(strip, bytes);
     for (y, row) in rows.iter_mut().enumerate() {
         for (x, px) in row.chunks_exact_mut(4).enumerate() {
-            px.copy_from_slice(&pixel_to_u8(strip[x * h + y]));
+            px.copy_from_slice(&bytes[x * h + y]);
         }
     }
 }

@@ -16,7 +16,8 @@
 //! 8. [`background`] fills what the sprites left uncovered: panorama and ground.
 //! 9. [`frame`] runs the stages, in depth-ordered batches, and writes a tiny-skia pixmap.
 //!
-//! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`].
+//! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`],
+//! [`rowbits`] (a bit per row of a column: what is opaque).
 //! The walkthrough: [`walk`] (input to camera, lights, options; collision), [`hud`] (overlays),
 //! [`script`] (scripted input timelines), `window` (the minifb window, feature `window`).
 //!
@@ -45,6 +46,7 @@ pub mod hud;
 pub mod morph;
 pub mod occlusion;
 pub mod raster;
+pub mod rowbits;
 pub mod scene;
 pub mod script;
 pub mod shade;

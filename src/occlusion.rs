@@ -18,6 +18,7 @@ use crate::asset::View;
 use crate::camera::Projection;
 use crate::cull::Billboard;
 use crate::raster::ColumnMap;
+use crate::rowbits::{all_set, set_rows};
 
 /// Per screen column, which rows will be opaque. Column-major: a strip of columns owns
 /// a contiguous part of the record, as it owns its columns of the frame.
@@ -52,9 +53,8 @@ impl Coverage {
         if r0 >= r1 || cols.0 >= cols.1 {
             return true;
         }
-        let (b0, b1) = (r0, r1 - 1);
         (cols.0 as usize..cols.1 as usize)
-            .all(|c| c * self.words < self.bits.len() && all_set(&self.bits[c * self.words..][..self.words], b0, b1))
+            .all(|c| c * self.words < self.bits.len() && all_set(&self.bits[c * self.words..][..self.words], r0, r1))
     }
 }
 
@@ -80,19 +80,6 @@ pub fn mark(
     }
 }
 
-/// Sets the bits of rows `first..end`, a word at a time.
-fn set_rows(bits: &mut [u64], first: usize, end: usize) {
-    if first >= end {
-        return;
-    }
-    let (w0, w1) = (first / 64, (end - 1) / 64);
-    for (w, word) in bits.iter_mut().enumerate().take(w1 + 1).skip(w0) {
-        let lo = if w == w0 { first % 64 } else { 0 };
-        let hi = if w == w1 { (end - 1) % 64 } else { 63 };
-        *word |= (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
-    }
-}
-
 impl Coverage {
     /// Whether every pixel `billboard` can cover is opaque: in each of its columns, the rows
     /// between the billboard's top and bottom edges there (whatever view it shows: the
@@ -115,16 +102,6 @@ fn middle_first(billboard: &Billboard, proj: &Projection) -> impl Iterator<Item 
     std::iter::once(x0 + (x1.saturating_sub(x0)) / 2).filter(move |&m| m < x1).chain(x0..x1)
 }
 
-/// Whether bits `b0..=b1` of `bits` are all set.
-fn all_set(bits: &[u64], b0: usize, b1: usize) -> bool {
-    (b0 / 64..=b1 / 64).all(|w| {
-        let lo = if w == b0 / 64 { b0 % 64 } else { 0 };
-        let hi = if w == b1 / 64 { b1 % 64 } else { 63 };
-        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
-        bits[w] & mask == mask
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,17 +110,6 @@ mod tests {
     use crate::raster::{ColumnDrawer, DrawSprite};
     use crate::shade::UnshadedShader;
     use proptest::prelude::*;
-
-    #[test]
-    fn rows_are_set_across_words() {
-        let mut bits = [0u64; 2];
-        set_rows(&mut bits, 2, 5);
-        assert_eq!(bits, [0b11100, 0]);
-        set_rows(&mut bits, 62, 66);
-        assert_eq!(bits, [0b11100 | 3 << 62, 0b11]);
-        assert!(all_set(&bits, 62, 65) && all_set(&bits, 2, 4));
-        assert!(!all_set(&bits, 1, 4) && !all_set(&bits, 4, 62));
-    }
 
     #[test]
     fn hides_needs_every_row_of_every_column() {
@@ -229,7 +195,8 @@ mod tests {
             let sprite = DrawSprite { billboard: bb, view: &v };
             for col in 0..width as usize {
                 let mut column = vec![[0.0f32; 4]; height as usize];
-                drawer.draw(&proj, &sprite, &UnshadedShader, col as u32, &mut column);
+                let mut opaque = vec![0u64; words];
+                drawer.draw(&proj, &sprite, &UnshadedShader, col as u32, &mut column, &mut opaque);
                 for (row, p) in column.iter().enumerate() {
                     if cov.bits[col * words + row / 64] >> (row % 64) & 1 == 1 {
                         prop_assert!(p[3] >= OPAQUE, "column {col} row {row}: alpha {}", p[3]);

@@ -3,13 +3,15 @@
 //! Input: one screen column of a strip's buffer (top row first, premultiplied
 //! sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
 //! texels composited *under* what is already there (front to back), skipping transparent runs
-//! through the per-column spans and, optionally, pixels that are already opaque.
+//! through the per-column spans and, optionally, pixels that are already opaque (found 64
+//! rows at a time from the column's opaque bits, `rowbits`).
 
 use crate::asset::View;
 use crate::background::OPAQUE;
 use crate::camera::Projection;
 use crate::color::{encode_fast, linear_to_srgb_table, srgb8_to_linear_table, unpack_texel, ENCODE_STEPS};
 use crate::cull::Billboard;
+use crate::rowbits;
 use crate::shade::Shader;
 
 /// What a sprite needs to be drawn: its billboard and the view it shows.
@@ -66,7 +68,9 @@ impl ColumnMap {
     /// The texel row that row `first + k` samples: non-increasing in `k`.
     #[inline]
     pub fn texel_row_at(&self, k: usize) -> usize {
-        ((self.r0 - k as f32 * self.dr).max(0.0) as usize).clamp(self.lo, self.hi)
+        // Through u32: one instruction each way (usize takes several); the same values, as
+        // rows are far below 2³² and the clamp bounds them.
+        ((self.r0 - k as u32 as f32 * self.dr).max(0.0) as u32 as usize).clamp(self.lo, self.hi)
     }
 
     /// The rows `[a, b)` of `[first, end)` whose texel rows lie in `lo..=hi` (a run: the
@@ -101,8 +105,8 @@ pub struct ColumnDrawer<C> {
     decode: &'static [f32; 256],
     /// Skip pixels that are already opaque (front-to-back early out).
     pub occlusion: bool,
-    /// The pixels of the current column to shade: offset from the first row, texel row,
-    /// texel, and the shaded colour.
+    /// The pixels of the current column to shade: screen row, texel row, texel, and the
+    /// shaded colour.
     at: Vec<u32>,
     rows: Vec<u32>,
     texels: Vec<[f32; 4]>,
@@ -124,8 +128,9 @@ impl<C: Default> ColumnDrawer<C> {
         }
     }
 
-    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first); returns
-    /// the rows `[first, end)` it may have composited into, if any.
+    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first), whose
+    /// opaque rows are the set bits of `opaque` (kept up to date here); returns the rows
+    /// `[first, end)` it may have composited into, if any.
     #[inline]
     pub fn draw<S: Shader<Column = C>>(
         &mut self,
@@ -134,22 +139,28 @@ impl<C: Default> ColumnDrawer<C> {
         shader: &S,
         x: u32,
         accum: &mut [[f32; 4]],
+        opaque: &mut [u64],
     ) -> Option<(usize, usize)> {
         let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len())?;
+
         let view = sprite.view;
         let (mut first, mut end) = (map.first, map.end);
         if self.occlusion {
             // Only the rows from the first to the last pixel not yet opaque; none: the column
             // is hidden and needs no shading set-up at all.
-            let open = |p: &[f32; 4]| p[3] < OPAQUE;
-            let a = accum[first..end].iter().position(open)?;
-            let b = accum[first..end].iter().rposition(open).unwrap_or(a);
-            (first, end) = (first + a, first + b + 1);
+            let a = rowbits::first_clear(opaque, first, end)?;
+            let b = rowbits::last_clear(opaque, first, end).unwrap_or(a);
+            (first, end) = (a, b + 1);
         }
         let c = map.c;
         shader.column(c, &mut self.col);
         let column = &view.packed[c * view.height..(c + 1) * view.height];
-        let skip = first - map.first;
+        // Touch each cache line of the texel rows the column samples first: independent
+        // loads that the core overlaps, so that a column's misses cost about one memory
+        // latency rather than one per line (the gather loop below finds each line late).
+        let (r_top, r_bottom) = (map.texel_row_at(first - map.first), map.texel_row_at(end - 1 - map.first));
+        let touched = (r_bottom..=r_top).step_by(16).fold(0, |acc, r| acc | column[r]);
+        std::hint::black_box(touched);
         // In three phases, each a simple loop: the pixels to shade (not yet opaque, texel
         // covered), their shading (vectorised by the shader), their compositing.
         let n = end - first;
@@ -159,30 +170,34 @@ impl<C: Default> ColumnDrawer<C> {
         rows.resize(n, 0);
         texels.resize(n, [0.0; 4]);
         let mut m = 0;
-        for (k, px) in accum[first..end].iter().enumerate() {
-            if self.occlusion && px[3] >= OPAQUE {
-                continue;
-            }
-            let r = map.texel_row_at(skip + k);
+        let mut gather = |y: usize| {
+            let r = map.texel_row_at(y - map.first);
             let packed = column[r];
-            if packed >> 24 == 0 {
-                continue;
+            if packed >> 24 != 0 {
+                (at[m], rows[m], texels[m]) = (y as u32, r as u32, unpack_texel(self.decode, packed));
+                m += 1;
             }
-            let texel = unpack_texel(self.decode, packed);
-            (at[m], rows[m], texels[m]) = (k as u32, r as u32, texel);
-            m += 1;
+        };
+        if self.occlusion {
+            for (y, px) in accum[first..end].iter().enumerate() {
+                if px[3] < OPAQUE {
+                    gather(first + y);
+                }
+            }
+        } else {
+            (first..end).for_each(&mut gather);
         }
-        let (at, rows, texels) = (&at[..m], &rows[..m], &texels[..m]);
+        let (at, texels) = (&at[..m], &texels[..m]);
         self.rgb.resize(m, [0.0; 3]);
-        shader.pixels(&self.col, rows, texels, &mut self.rgb);
-        let accum = &mut accum[first..end];
-        for ((&k, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
-            let px = &mut accum[k as usize];
+        shader.pixels(&self.col, &rows[..m], texels, &mut self.rgb);
+        for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
+            let px = &mut accum[y as usize];
             let w = (1.0 - px[3]) * texel[3];
             px[0] += w * encode_fast(self.table, rgb[0]);
             px[1] += w * encode_fast(self.table, rgb[1]);
             px[2] += w * encode_fast(self.table, rgb[2]);
             px[3] += w;
+            rowbits::set_if(opaque, y as usize, px[3] >= OPAQUE);
         }
         Some((first, end))
     }
