@@ -80,8 +80,19 @@ fn srgb8_cells() -> &'static [u8] {
 /// The texel `pack_texel` packed, decoded as an 8-bit image is (`LinearImage::from_rgba8`).
 #[inline]
 pub fn unpack_texel(t: &[f32; 256], p: u32) -> [f32; 4] {
-    [t[(p & 0xff) as usize], t[(p >> 8 & 0xff) as usize], t[(p >> 16 & 0xff) as usize], (p >> 24) as f32 / 255.0]
+    [t[(p & 0xff) as usize], t[(p >> 8 & 0xff) as usize], t[(p >> 16 & 0xff) as usize], ALPHA[(p >> 24) as usize]]
 }
+
+/// Alpha byte k as k / 255 (a table: the same values without a division per texel).
+static ALPHA: [f32; 256] = {
+    let mut t = [0.0; 256];
+    let mut k = 0;
+    while k < 256 {
+        t[k] = k as f32 / 255.0;
+        k += 1;
+    }
+    t
+};
 
 #[cfg(test)]
 mod pack_tests {
@@ -121,27 +132,33 @@ mod pack_tests {
     }
 }
 
-/// Number of entries of the encoding table: linear values are quantised to 1/ENCODE_STEPS.
-pub const ENCODE_STEPS: usize = 4096;
+/// Coefficients of the sRGB curve's power segment, 1.055·l^(1/2.4) − 0.055, as a polynomial of
+/// degree 5 in t = l^(1/4), fitted for the least maximum error on [0.0031308, 1] with 1 ↦ 1
+/// exactly: within 0.002 of an 8-bit step of the exact curve (tested).
+const ENCODE_POLY: [f32; 6] = [-0.061_428_73, 0.162_992_55, 1.251_441_6, -0.569_838_1, 0.282_563_54, -0.065_730_81];
 
-/// Encoding table: linear light quantised to 1/4096 steps, to sRGB-encoded 0..1.
-///
-/// With linear interpolation between entries the encoded value stays within a small
-/// fraction of an 8-bit step of the exact curve (tested).
-pub fn linear_to_srgb_table() -> &'static [f32; ENCODE_STEPS + 1] {
-    static T: OnceLock<[f32; ENCODE_STEPS + 1]> = OnceLock::new();
-    T.get_or_init(|| std::array::from_fn(|i| linear_to_srgb(i as f32 / ENCODE_STEPS as f32)))
+/// Fast linear-to-sRGB in plain float operations (two square roots and a polynomial, no table),
+/// so that a loop of it vectorises; NaN and out-of-range values are clamped.
+#[inline(always)]
+pub fn encode_fast(l: f32) -> f32 {
+    // The comparisons send NaN to 0 without a branch.
+    let l = if l > 0.0 { l } else { 0.0 };
+    let l = if l < 1.0 { l } else { 1.0 };
+    let t = l.sqrt().sqrt();
+    let c = ENCODE_POLY;
+    let p = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+    if l <= 0.003_130_8 {
+        l * 12.92
+    } else {
+        p
+    }
 }
 
-/// Fast linear-to-sRGB through the table, interpolated linearly between entries;
-/// NaN and out-of-range values are clamped.
-#[inline]
-pub fn encode_fast(table: &[f32; ENCODE_STEPS + 1], l: f32) -> f32 {
-    // `max` returns the other operand for NaN, so NaN becomes 0 here without a branch.
-    let x = (l * ENCODE_STEPS as f32).max(0.0).min(ENCODE_STEPS as f32);
-    let i = (x as usize).min(ENCODE_STEPS - 1);
-    let f = x - i as f32;
-    table[i] + (table[i + 1] - table[i]) * f
+/// `encode_fast` of every value of `v`, in place.
+pub fn encode_run(v: &mut [f32]) {
+    for x in v {
+        *x = encode_fast(*x);
+    }
 }
 
 /// 0..1 to a byte, rounding to nearest; NaN gives 0.
@@ -277,14 +294,33 @@ mod tests {
     }
 
     #[test]
-    fn fast_encoding_within_a_tenth_of_a_step() {
-        let t = linear_to_srgb_table();
-        for i in 0..=10_000 {
-            let l = i as f32 / 10_000.0;
-            let d = (encode_fast(t, l) - linear_to_srgb(l)).abs() * 255.0;
-            assert!(d < 0.1, "l={l} d={d}");
+    fn fast_encoding_within_a_five_hundredth_of_a_step_and_monotonic() {
+        let mut last = 0.0;
+        for i in 0..=1_000_000 {
+            let l = i as f32 / 1_000_000.0;
+            let e = encode_fast(l);
+            let d = (e as f64 - linear_to_srgb_f64(l as f64)).abs() * 255.0;
+            assert!(d < 0.002, "l={l} d={d}");
+            assert!(e >= last, "l={l}: {e} < {last}");
+            last = e;
         }
-        assert_eq!(encode_fast(t, f32::NAN), 0.0);
-        assert!((encode_fast(t, 7.0) - 1.0).abs() < 1e-6);
+        assert_eq!(encode_fast(f32::NAN), 0.0);
+        assert_eq!(encode_fast(-3.0), 0.0);
+        assert_eq!(encode_fast(1.0), 1.0);
+        assert_eq!(encode_fast(7.0), 1.0);
+        // The flat loop is the per-value function.
+        let mut v: Vec<f32> = (0..999).map(|i| i as f32 / 900.0 - 0.05).collect();
+        let want: Vec<f32> = v.iter().map(|&l| encode_fast(l)).collect();
+        encode_run(&mut v);
+        assert_eq!(v, want);
+    }
+
+    /// The IEC curve in f64, the reference for the fast encoding.
+    fn linear_to_srgb_f64(l: f64) -> f64 {
+        if l <= 0.003_130_8 {
+            l * 12.92
+        } else {
+            1.055 * l.powf(1.0 / 2.4) - 0.055
+        }
     }
 }

@@ -9,7 +9,7 @@
 use crate::asset::View;
 use crate::background::OPAQUE;
 use crate::camera::Projection;
-use crate::color::{encode_fast, linear_to_srgb_table, srgb8_to_linear_table, unpack_texel, ENCODE_STEPS};
+use crate::color::{encode_run, srgb8_to_linear_table, unpack_texel};
 use crate::cull::Billboard;
 use crate::rowbits;
 use crate::shade::Shader;
@@ -101,7 +101,6 @@ fn partition(n: usize, pred: impl Fn(usize) -> bool) -> usize {
 /// Per-strip scratch for one shader's column type.
 pub struct ColumnDrawer<C> {
     col: C,
-    table: &'static [f32; ENCODE_STEPS + 1],
     decode: &'static [f32; 256],
     /// Skip pixels that are already opaque (front-to-back early out).
     pub occlusion: bool,
@@ -118,7 +117,6 @@ impl<C: Default> ColumnDrawer<C> {
     pub fn new(occlusion: bool) -> Self {
         ColumnDrawer {
             col: C::default(),
-            table: linear_to_srgb_table(),
             decode: srgb8_to_linear_table(),
             occlusion,
             at: Vec::new(),
@@ -190,12 +188,14 @@ impl<C: Default> ColumnDrawer<C> {
         let (at, texels) = (&at[..m], &texels[..m]);
         self.rgb.resize(m, [0.0; 3]);
         shader.pixels(&self.col, &rows[..m], texels, &mut self.rgb);
+        // Encoded in one flat loop, which vectorises; composited on the encoded values.
+        encode_run(self.rgb.as_flattened_mut());
         for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
             let px = &mut accum[y as usize];
             let w = (1.0 - px[3]) * texel[3];
-            px[0] += w * encode_fast(self.table, rgb[0]);
-            px[1] += w * encode_fast(self.table, rgb[1]);
-            px[2] += w * encode_fast(self.table, rgb[2]);
+            px[0] += w * rgb[0];
+            px[1] += w * rgb[1];
+            px[2] += w * rgb[2];
             px[3] += w;
             rowbits::set_if(opaque, y as usize, px[3] >= OPAQUE);
         }
