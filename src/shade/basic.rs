@@ -111,11 +111,21 @@ impl Shader for NormalMapShader<'_> {
     fn pixels(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
         const CHUNK: usize = 64;
         let (s, c) = col.sin_cos;
+        // Touch each cache line of the rows' normals and depths first: independent loads that
+        // the core overlaps (the loop below would meet each miss on its own).
+        if let (Some(&first), Some(&last)) = (rows.first(), rows.last()) {
+            let (a, b) =
+                (self.view.idx(col.c, first.min(last) as usize), self.view.idx(col.c, first.max(last) as usize));
+            let normals = (a..=b).step_by(5).fold(0.0, |acc, i| acc + self.normals[i][0]);
+            let depths = (a..=b).step_by(16).fold(0.0, |acc, i| acc + self.depths[i]);
+            std::hint::black_box((normals, depths));
+        }
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
             let len = rows.len();
             let mut n = [[0.0f32; CHUNK]; 3];
             let mut p = [[0.0f32; CHUNK]; 3];
             let mut spread = [false; CHUNK];
+            let mut bounds = ChunkBounds::EMPTY;
             for (j, &r) in rows.iter().enumerate() {
                 let r = r as usize;
                 let i = self.view.idx(col.c, r);
@@ -123,12 +133,15 @@ impl Shader for NormalMapShader<'_> {
                 let h = (r as f32 + 0.5) / self.view.height as f32 * self.height;
                 let pj = col.base + Vec3::Y * h - self.facing.n * (self.depths[i] * self.scale);
                 spread[j] = 1.0 - nj.length_squared() - QUANTISED_SPREAD > 0.0;
+                if !spread[j] {
+                    bounds.add(nj, pj);
+                }
                 for k in 0..3 {
                     (n[k][j], p[k][j]) = (nj[k], pj[k]);
                 }
             }
             let mut lit = [[0.0f32; CHUNK]; 3];
-            for l in self.lights {
+            for l in self.lights.iter().filter(|l| !bounds.dark(l)) {
                 let (q, e, inv_sq) = (l.position, l.intensity, l.inverse_square);
                 for j in 0..len {
                     let (dx, dy, dz) = (q.x - p[0][j], q.y - p[1][j], q.z - p[2][j]);
@@ -152,6 +165,42 @@ impl Shader for NormalMapShader<'_> {
                 };
             }
         }
+    }
+}
+
+/// The box of a chunk's normals and points (its texels whose normals do not spread): bounds
+/// the sign of every texel's Lambert term for a light at once, so that a light none of them
+/// faces is skipped for the whole chunk (the cull of issue 8 for per-pixel normals).
+struct ChunkBounds {
+    lo: Vec3,
+    hi: Vec3,
+    p_lo: Vec3,
+    p_hi: Vec3,
+}
+
+impl ChunkBounds {
+    const EMPTY: ChunkBounds =
+        ChunkBounds { lo: Vec3::INFINITY, hi: Vec3::NEG_INFINITY, p_lo: Vec3::INFINITY, p_hi: Vec3::NEG_INFINITY };
+
+    #[inline]
+    fn add(&mut self, n: Vec3, p: Vec3) {
+        (self.lo, self.hi) = (self.lo.min(n), self.hi.max(n));
+        (self.p_lo, self.p_hi) = (self.p_lo.min(p), self.p_hi.max(p));
+    }
+
+    /// Whether light `l` lights none of the chunk's texels: the largest n·(q − p) over the
+    /// boxes (interval products) is negative by a margin far above the rounding of the
+    /// per-texel term, whose clamp then gives exactly 0 for each texel — so skipping the light
+    /// changes no value. Never for a negative or NaN intensity (the sign would flip), nor for
+    /// an empty or NaN box (the comparison is false).
+    fn dark(&self, l: &ShadeLight) -> bool {
+        if !(l.intensity >= 0.0) {
+            return false;
+        }
+        let (dlo, dhi) = (l.position - self.p_hi, l.position - self.p_lo);
+        let top = (self.lo * dlo).max(self.lo * dhi).max(self.hi * dlo).max(self.hi * dhi);
+        let scale = self.lo.abs().max(self.hi.abs()) * dlo.abs().max(dhi.abs());
+        top.x + top.y + top.z < -1e-4 * (scale.x + scale.y + scale.z)
     }
 }
 
@@ -229,6 +278,55 @@ pub fn filtered_lambert(n: Vec3, l: Vec3, spread: &Spread) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2048, ..ProptestConfig::default() })]
+        /// A light the chunk's box calls dark lights none of its texels: each texel's Lambert
+        /// term, computed as the shading loop computes it, is exactly 0. Small chunks (tight
+        /// boxes, the cases where the bound is near 0) are drawn often.
+        #[test]
+        fn a_dark_light_lights_no_texel_of_the_chunk(
+            texels in prop::collection::vec(((-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0), (-1.0f32..1.0, 0.0f32..2.0, -1.0f32..1.0)), 1..5),
+            q in (-30.0f32..30.0, -5.0f32..10.0, -30.0f32..30.0),
+            inverse_square in any::<bool>(),
+        ) {
+            let light = ShadeLight { position: Vec3::new(q.0, q.1, q.2), intensity: 0.7, color: Vec3::ONE, inverse_square };
+            let mut bounds = ChunkBounds::EMPTY;
+            let texels: Vec<(Vec3, Vec3)> = texels
+                .iter()
+                .map(|&((nx, ny, nz), (px, py, pz))| (Vec3::new(nx, ny, nz).normalize_or_zero(), Vec3::new(px, py, pz)))
+                .collect();
+            for &(n, p) in &texels {
+                bounds.add(n, p);
+            }
+            if bounds.dark(&light) {
+                for &(n, p) in &texels {
+                    prop_assert_eq!(n.dot(light.vector_at(p)).max(0.0), 0.0, "n {} p {}", n, p);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_light_behind_every_normal_is_dark_and_one_in_front_is_not() {
+        let mut bounds = ChunkBounds::EMPTY;
+        for k in 0..10 {
+            bounds.add(Vec3::new(0.1 * (k as f32 - 5.0), 0.0, 1.0).normalize(), Vec3::new(0.0, k as f32 * 0.1, 0.0));
+        }
+        let behind = ShadeLight {
+            position: Vec3::new(0.0, 1.0, -10.0),
+            intensity: 1.0,
+            color: Vec3::ONE,
+            inverse_square: false,
+        };
+        let front = ShadeLight { position: Vec3::new(0.0, 1.0, 10.0), ..behind };
+        assert!(bounds.dark(&behind));
+        assert!(!bounds.dark(&front));
+        // A negative intensity would light the back: never dark.
+        assert!(!bounds.dark(&ShadeLight { intensity: -1.0, ..behind }));
+        assert!(!ChunkBounds::EMPTY.dark(&behind), "an empty box is never dark");
+    }
 
     fn white(p: Vec3) -> ShadeLight {
         ShadeLight { position: p, intensity: 1.0, color: Vec3::ONE, inverse_square: false }
