@@ -1,59 +1,97 @@
 #!/usr/bin/env bash
 # The README's performance tables, measured in one run: timedemo medians (ms/frame) of each
 # scene with and without morphing, and of bench-1000 with each skip switched off.
-# Usage: benches/timedemo.sh [FRAMES]   (default 30; run from the repository root)
+# Usage: benches/timedemo.sh [FRAMES] [REPEATS]   (defaults 30 and 3; run from the repository root)
+# Each figure is the median of REPEATS timedemo medians, and the runs of one figure are spread
+# over the whole script (one pass over every configuration, then the next pass): these
+# machines are shared, and a burst of other work then moves one run of a figure, not all.
 set -euo pipefail
 frames=${1:-30}
+repeats=${2:-3}
 cargo build --release --quiet
 bin=target/release/spritewalk
-median() { "$bin" timedemo "$@" --frames "$frames" --json 2>/dev/null | sed -E 's/.*"median_ms": ([0-9.]+).*"drawn": ([0-9]+), "hidden": ([0-9]+), "culled": ([0-9]+).*/\1 \2 \3 \4/'; }
 
-echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1 /proc/loadavg)"
-echo
-p95() { "$bin" timedemo "$@" --frames "$frames" --json 2>/dev/null | sed -E 's/.*"p95_ms": ([0-9.]+).*/\1/'; }
-echo "| scene | drawn / hidden / culled | ms morphing (median / p95) | ms morphing every frame anew (--no-morph-cache) | ms nearest (--no-morph) | fps nearest |"
-echo "|---|---|---|---|---|---|"
-for s in default forest bench-1000; do
-  m=$(median "assets/scenes/$s.toml" | cut -d' ' -f1)
-  mp=$(p95 "assets/scenes/$s.toml")
-  a=$(median "assets/scenes/$s.toml" --no-morph-cache | cut -d' ' -f1)
-  read -r n d h c < <(median "assets/scenes/$s.toml" --no-morph)
-  fps=$(awk -v n="$n" 'BEGIN { printf "%.0f", 1000 / n }')
-  echo "| $s | $d / $h / $c | $m / $mp | $a | $n | $fps |"
-done
-
-# bench-1000 plus 10,000 statues behind the camera (which looks along -z from the origin).
+# bench-1000 plus 10,000 statues behind the camera (which looks along -z from the origin), and
+# bench-1000's panorama and ground with no sprite at all (the frame's floor).
 behind=target/bench-behind.toml
 sed "s#\.\./#$PWD/assets/#" assets/scenes/bench-1000.toml > "$behind"
 printf '\n[[grove]]\nasset = "%s/assets/sprites/statue"\ncount = 10000\narea = [-60.0, 5.0, 60.0, 120.0]\nseed = 3\nscale = [0.9, 0.9]\n' "$PWD" >> "$behind"
+empty=target/bench-empty.toml
+sed -e "s#\.\./#$PWD/assets/#" -e '/^\[\[sprite\]\]/,$d' assets/scenes/bench-1000.toml > "$empty"
 
+# Configurations: key, threads ("-" for rayon's default: one a core), then the timedemo arguments.
+configs=()
+add() { configs+=("$*"); }
+for s in default forest bench-1000; do
+  add "$s-morph" - "assets/scenes/$s.toml"
+  add "$s-anew" - "assets/scenes/$s.toml" --no-morph-cache
+  add "$s-nearest" - "assets/scenes/$s.toml" --no-morph
+done
+add occl - assets/scenes/bench-1000.toml --no-morph --no-occlusion
+add hidden - assets/scenes/bench-1000.toml --no-morph --no-hidden-skip
+add mips - assets/scenes/bench-1000.toml --no-morph --no-mips
+add behind - "$behind" --no-morph
+add nocull - "$behind" --no-morph --no-cull
+add empty - "$empty"
+add one 1 assets/scenes/bench-1000.toml --no-morph
+add stress-anew - assets/scenes/stress.toml --no-morph-cache
+for s in bench-1000 forest stress; do
+  add "$s-anew-nohidden" - "assets/scenes/$s.toml" --no-morph-cache --no-hidden-skip
+done
+
+# Every run's "median p95 drawn hidden culled", by key, one line per pass.
+declare -A runs
+for pass in $(seq "$repeats"); do
+  for c in "${configs[@]}"; do
+    read -r key threads args <<< "$c"
+    # shellcheck disable=SC2086
+    if [ "$threads" = - ]; then
+      out=$("$bin" timedemo $args --frames "$frames" --json 2>/dev/null)
+    else
+      out=$(RAYON_NUM_THREADS=$threads "$bin" timedemo $args --frames "$frames" --json 2>/dev/null)
+    fi
+    line=$(sed -E 's/.*"median_ms": ([0-9.]+).*"p95_ms": ([0-9.]+).*"drawn": ([0-9]+), "hidden": ([0-9]+), "culled": ([0-9]+).*/\1 \2 \3 \4 \5/' <<< "$out")
+    runs[$key]+="$line"$'\n'
+  done
+  echo "pass $pass of $repeats done" >&2
+done
+# The median over the passes of field $2 (1 median, 2 p95, 3 drawn, 4 hidden, 5 culled) of key $1.
+med() {
+  printf '%s' "${runs[$1]}" | awk -v f="$2" 'NF { v[++n] = $f } END {
+    for (i = 1; i <= n; i++) for (j = i + 1; j <= n; j++) if (v[j] < v[i]) { t = v[i]; v[i] = v[j]; v[j] = t }
+    print (n % 2) ? v[(n + 1) / 2] : (v[n / 2] + v[n / 2 + 1]) / 2 }'
+}
+ratio() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f×", a / b }'; }
+
+echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), load $(cut -d' ' -f1 /proc/loadavg)"
+echo "each figure: the median of $repeats timedemo medians of $frames frames"
+echo
+echo "| scene | drawn / hidden / culled | ms morphing (median / p95) | ms morphing every frame anew (--no-morph-cache) | ms nearest (--no-morph) | fps nearest |"
+echo "|---|---|---|---|---|---|"
+for s in default forest bench-1000; do
+  n=$(med "$s-nearest" 1)
+  echo "| $s | $(med "$s-morph" 3) / $(med "$s-morph" 4) / $(med "$s-morph" 5) | $(med "$s-morph" 1) / $(med "$s-morph" 2) | $(med "$s-anew" 1) | $n | $(awk -v n="$n" 'BEGIN { printf "%.0f", 1000 / n }') |"
+done
+
+base=$(med bench-1000-nearest 1)
+row() { local t; t=$(med "$2" 1); echo "| $1 | $t | $(ratio "$t" "$base") |"; }
 echo
 echo "| bench-1000, nearest view | ms/frame | vs all skips on |"
 echo "|---|---|---|"
-read -r base _ _ _ < <(median assets/scenes/bench-1000.toml --no-morph)
-row() {
-  local name=$1; shift
-  read -r t _ _ _ < <(median "$@")
-  echo "| $name | $t | $(awk -v a="$t" -v b="$base" 'BEGIN { printf "%.2f×", a / b }') |"
-}
 echo "| all skips on | $base | 1.00× |"
-row "--no-occlusion" assets/scenes/bench-1000.toml --no-morph --no-occlusion
-row "--no-hidden-skip" assets/scenes/bench-1000.toml --no-morph --no-hidden-skip
-row "--no-mips" assets/scenes/bench-1000.toml --no-morph --no-mips
-row "10,000 more sprites behind the camera" "$behind" --no-morph
-row "the same with --no-cull" "$behind" --no-morph --no-cull
-# The floor: bench-1000's panorama and ground with no sprite (background and packing only).
-empty=target/bench-empty.toml
-sed -e "s#\.\./#$PWD/assets/#" -e '/^\[\[sprite\]\]/,$d' assets/scenes/bench-1000.toml > "$empty"
-row "no sprite at all (background and packing only)" "$empty"
-t1=$(RAYON_NUM_THREADS=1 median assets/scenes/bench-1000.toml --no-morph | cut -d' ' -f1)
-echo "| 1 thread instead of 2 (RAYON_NUM_THREADS=1) | $t1 | $(awk -v a="$t1" -v b="$base" 'BEGIN { printf "%.2f×", a / b }') |"
+row "--no-occlusion" occl
+row "--no-hidden-skip" hidden
+row "--no-mips" mips
+row "10,000 more sprites behind the camera" behind
+row "the same with --no-cull" nocull
+row "no sprite at all (background and packing only)" empty
+row "1 thread instead of 2 (RAYON_NUM_THREADS=1)" one
 
 echo
-echo "| morphing | ms/frame | vs all skips on |"
-echo "|---|---|---|"
-for sc in bench-1000 forest stress; do
-  read -r base _ _ _ < <(median "assets/scenes/$sc.toml" --no-morph-cache)
-  echo "| $sc, --no-morph-cache, all other skips on | $base | 1.00× |"
-  row "$sc, --no-morph-cache --no-hidden-skip" "assets/scenes/$sc.toml" --no-morph-cache --no-hidden-skip
+echo "| morphing every frame anew (--no-morph-cache) | ms/frame | --no-hidden-skip | gain of the hidden skip |"
+echo "|---|---|---|---|"
+for s in bench-1000 forest stress; do
+  a=$(med "$s-anew" 1)
+  b=$(med "$s-anew-nohidden" 1)
+  echo "| $s | $a | $b | $(ratio "$b" "$a") |"
 done
