@@ -113,7 +113,7 @@ impl View {
             })
             .collect();
         self.spans.resize(self.width, None);
-        self.packed = self.albedo.iter().map(|&p| crate::color::pack_texel(p)).collect();
+        self.packed = crate::color::pack_texels(&self.albedo);
         self.solid = self.packed.chunks_exact(h.max(1)).map(longest_solid_run).collect();
         self.solid.resize(self.width, None);
     }

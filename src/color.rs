@@ -38,7 +38,18 @@ pub fn srgb8_to_linear_table() -> &'static [f32; 256] {
 /// texel decoded from an 8-bit image packs back to its own bytes), and alpha × 255 rounded.
 /// Little-endian order R, G, B, A; NaN packs as 0.
 pub fn pack_texel(p: [f32; 4]) -> u32 {
+    pack_with(srgb8_to_linear_table(), srgb8_cells(), p)
+}
+
+/// `pack_texel` of every texel of a layer, the tables looked up once; clear texels (all
+/// zero, most of a morphed view) pack to 0 without the search, as `pack_texel` packs them.
+pub fn pack_texels(src: &[[f32; 4]]) -> Vec<u32> {
     let (t, cells) = (srgb8_to_linear_table(), srgb8_cells());
+    src.iter().map(|&p| if p == [0.0; 4] { 0 } else { pack_with(t, cells, p) }).collect()
+}
+
+#[inline]
+fn pack_with(t: &[f32; 256], cells: &[u8], p: [f32; 4]) -> u32 {
     let code = |v: f32| {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
         // A cell is narrower than the smallest step between decoded bytes: the nearest byte
@@ -118,6 +129,16 @@ mod pack_tests {
             let best = (0..256).fold(0, |b, k| if (t[k] - v).abs() < (t[b] - v).abs() { k } else { b });
             assert_eq!(pack_texel([v, 0.0, 0.0, 0.0]) & 0xff, best as u32, "v = {v}");
         }
+    }
+
+    #[test]
+    fn bulk_packing_is_the_per_texel_packing() {
+        // Clear texels (the fast path) among covered ones, and values that are not bytes.
+        let texels: Vec<[f32; 4]> =
+            (0..2000).map(|k| std::array::from_fn(|c| ((k * 3 + c) % 7) as f32 / 6.0 * (k % 3) as f32)).collect();
+        let want: Vec<u32> = texels.iter().map(|&p| pack_texel(p)).collect();
+        assert_eq!(pack_texels(&texels), want);
+        assert_eq!(pack_texel([0.0; 4]), 0, "a clear texel packs to 0");
     }
 
     #[test]
