@@ -404,6 +404,7 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
         println!("{}", t.to_json());
     } else {
         println!("{}", t.to_text());
+        println!("{}", t.stages_text());
     }
     Ok(())
 }

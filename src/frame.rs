@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 use tiny_skia::Pixmap;
 
 /// Screen columns per strip: the unit of parallel work.
@@ -63,6 +64,25 @@ impl Default for RenderOptions {
     }
 }
 
+/// Where the last frame's time went, nanoseconds. The set-up stages are wall time; the strip
+/// stages are summed over the strips (CPU time over all threads: integers, so the sum is
+/// exact in any order). Timing only: no pixel depends on it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StageTimes {
+    /// Cull and set-up of every sprite, and the sort (wall).
+    pub setup: u64,
+    /// The depth-ordered batches: hidden test, view selection and morphs, occlusion record (wall).
+    pub views: u64,
+    /// The strip pass as a whole (wall).
+    pub strips: u64,
+    /// Clearing the strips' buffers, drawing their sprites, the background, the packing into
+    /// the pixmap (CPU, summed over strips).
+    pub clear: u64,
+    pub sprites: u64,
+    pub background: u64,
+    pub pack: u64,
+}
+
 /// Counts of the last frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FrameStats {
@@ -76,6 +96,8 @@ pub struct FrameStats {
     pub maps_built: usize,
     /// Light maps re-evaluated this frame because their light or their support changed.
     pub maps_rebuilt: usize,
+    /// Where the frame's time went.
+    pub times: StageTimes,
 }
 
 /// What a sprite keeps between frames: its support maps, per mip level and kind.
@@ -218,7 +240,9 @@ impl Renderer {
         let occlusion = self.options.occlusion;
         let skip_hidden = occlusion && self.options.hidden;
         let mut cov = Coverage::new(w, h);
+        let t0 = Instant::now();
         let visible = self.begin_frame(scene, &proj);
+        let t1 = Instant::now();
         // Only a sprite that needs a fresh morph costs enough to be worth testing (one with a
         // reference view or a kept morph costs little to draw: its hidden pixels are skipped
         // one by one); the record is kept only while such sprites remain to be tested.
@@ -242,13 +266,25 @@ impl Renderer {
             (start, size) = (end, size * 2);
         }
         let hidden = visible.len() - kept.len();
-        self.draw_strips(scene, &proj, &kept, &chosen, out);
+        let t2 = Instant::now();
+        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out);
+        let t3 = Instant::now();
         self.end_frame(scene, &visible, hidden);
+        let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
+        self.stats.times = StageTimes { setup: ns(t0, t1), views: ns(t1, t2), strips: ns(t2, t3), ..strips };
     }
 
     /// The second pass of `render_into`: the frame strip by strip, each strip owned by one
-    /// task, drawn in a buffer of the task's own and packed into `out`.
-    fn draw_strips(&self, scene: &Scene, proj: &Projection, kept: &[&Visible], chosen: &[Chosen], out: &mut Pixmap) {
+    /// task, drawn in a buffer of the task's own and packed into `out`. Returns the strip
+    /// stages' times, summed over the strips.
+    fn draw_strips(
+        &self,
+        scene: &Scene,
+        proj: &Projection,
+        kept: &[&Visible],
+        chosen: &[Chosen],
+        out: &mut Pixmap,
+    ) -> StageTimes {
         let (w, h) = (proj.width as usize, proj.height as usize);
         let occlusion = self.options.occlusion;
         let views = prepare_views(scene, kept, chosen);
@@ -256,16 +292,26 @@ impl Renderer {
         let buckets = strip_buckets(&draws, w);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let words = h.div_ceil(64);
-        strip_rows(out.data_mut(), w).into_par_iter().zip(buckets).enumerate().for_each_init(
-            StripBuffer::default,
-            |buf: &mut StripBuffer, (s, (mut rows, order))| {
+        let times: Vec<[u64; 4]> = strip_rows(out.data_mut(), w)
+            .into_par_iter()
+            .zip(buckets)
+            .enumerate()
+            .map_init(StripBuffer::default, |buf: &mut StripBuffer, (s, (mut rows, order))| {
                 let x0 = s * STRIP;
+                let t0 = Instant::now();
                 buf.reset(STRIP.min(w - x0), h);
+                let t1 = Instant::now();
                 draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, occlusion);
+                let t2 = Instant::now();
                 bg.fill_strip(x0 as u32, h, &mut buf.pixels, &buf.opaque, words);
+                let t3 = Instant::now();
                 pack_strip(&buf.pixels, h, &mut buf.bytes, &mut rows);
-            },
-        );
+                let t4 = Instant::now();
+                [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
+            })
+            .collect();
+        let sum = |k: usize| times.iter().map(|t| t[k]).sum();
+        StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3), ..StageTimes::default() }
     }
 
     /// The reference compositor: the same sprites, shaded and resampled by the same code, but
@@ -327,6 +373,7 @@ impl Renderer {
     fn end_frame(&mut self, scene: &Scene, visible: &[Visible], hidden: usize) {
         self.stats.maps_built = visible.iter().map(|v| v.built).sum();
         self.stats.maps_rebuilt = visible.iter().map(|v| v.rebuilt).sum();
+        self.stats.times = StageTimes::default();
         self.stats.drawn = visible.len() - hidden;
         self.stats.hidden = hidden;
         self.stats.sprites = scene.sprites.len();

@@ -8,7 +8,7 @@
 //! min, median, p95 and max milliseconds per frame and fps, as text or one JSON object.
 
 use crate::camera::Camera;
-use crate::frame::{FrameStats, RenderOptions, Renderer};
+use crate::frame::{FrameStats, RenderOptions, Renderer, StageTimes};
 use crate::scene::Scene;
 use std::time::Instant;
 
@@ -33,15 +33,42 @@ pub struct Timing {
     pub drawn: usize,
     pub hidden: usize,
     pub culled: usize,
+    /// Median ms per frame of each stage (`StageTimes`; the strip stages in CPU time summed
+    /// over threads): where the time goes.
+    pub stages: Vec<(&'static str, f64)>,
 }
 
+/// How a stage's time is read from `StageTimes`.
+type StageOf = fn(&StageTimes) -> u64;
+
+/// The stages `Timing::stages` names, in order, with how each is read from `StageTimes`.
+const STAGES: [(&str, StageOf); 7] = [
+    ("setup", |t| t.setup),
+    ("views", |t| t.views),
+    ("strips", |t| t.strips),
+    ("clear", |t| t.clear),
+    ("sprites", |t| t.sprites),
+    ("background", |t| t.background),
+    ("pack", |t| t.pack),
+];
+
 impl Timing {
-    /// Summarises per-frame times.
-    pub fn from_times(mut ms: Vec<f64>, stats: &FrameStats) -> Timing {
+    /// Summarises per-frame times (and each frame's stage times, if any).
+    pub fn from_times(ms: Vec<f64>, stats: &FrameStats) -> Timing {
+        Timing::from_frames(ms, &[], stats)
+    }
+
+    /// `from_times` with each frame's stage times.
+    pub fn from_frames(mut ms: Vec<f64>, stages: &[StageTimes], stats: &FrameStats) -> Timing {
         ms.sort_by(f64::total_cmp);
         let n = ms.len().max(1);
         let at = |q: f64| ms.get(((n - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0);
         let median = at(0.5);
+        let stage_median = |get: StageOf| {
+            let mut v: Vec<u64> = stages.iter().map(get).collect();
+            v.sort_unstable();
+            v.get(v.len() / 2).map_or(0.0, |&ns| ns as f64 / 1e6)
+        };
         Timing {
             frames: ms.len(),
             min_ms: at(0.0),
@@ -52,14 +79,26 @@ impl Timing {
             drawn: stats.drawn,
             hidden: stats.hidden,
             culled: stats.culled,
+            stages: STAGES.iter().map(|&(name, get)| (name, stage_median(get))).collect(),
         }
     }
 
     /// One JSON object.
     pub fn to_json(&self) -> String {
+        let stages: Vec<String> = self.stages.iter().map(|(k, v)| format!("\"{k}\": {v:.3}")).collect();
         format!(
-            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}}}",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled
+            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}, \"stages_ms\": {{{}}}}}",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, stages.join(", ")
+        )
+    }
+
+    /// The stage medians as text: wall time of the set-up, the batches and the strip pass, then
+    /// the strip pass's CPU time by stage.
+    pub fn stages_text(&self) -> String {
+        let get = |name: &str| self.stages.iter().find(|(k, _)| *k == name).map_or(0.0, |s| s.1);
+        format!(
+            "median ms per frame: set-up {:.2}, views and morphs {:.2}, strips {:.2} (CPU over threads: sprites {:.2}, background {:.2}, packing {:.2}, clearing {:.2})",
+            get("setup"), get("views"), get("strips"), get("sprites"), get("background"), get("pack"), get("clear")
         )
     }
 
@@ -116,15 +155,16 @@ pub fn run(
     let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
     // One warm-up frame: builds the shading maps and touches the textures.
     r.render_into(scene, &camera_at(scene, path, 0), &mut pm);
-    let mut times = Vec::with_capacity(frames);
+    let (mut times, mut stages) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
     for i in 0..frames {
         let cam = camera_at(scene, path, i);
         let t = Instant::now();
         r.render_into(scene, &cam, &mut pm);
         times.push(t.elapsed().as_secs_f64() * 1000.0);
+        stages.push(r.stats.times);
         progress(i);
     }
-    Timing::from_times(times, &r.stats)
+    Timing::from_frames(times, &stages, &r.stats)
 }
 
 #[cfg(test)]
@@ -138,6 +178,18 @@ mod tests {
         assert_eq!(t.median_ms, 51.0);
         assert_eq!(t.p95_ms, 95.0);
         assert!(t.to_json().contains("\"median_ms\": 51.000"));
+    }
+
+    #[test]
+    fn stages_are_timed_and_reported() {
+        let scene = Scene::empty(64, 48);
+        let t = run(&scene, Path::Sway, 3, RenderOptions::default(), (64, 48), |_| {});
+        let names: Vec<&str> = t.stages.iter().map(|s| s.0).collect();
+        assert_eq!(names, ["setup", "views", "strips", "clear", "sprites", "background", "pack"]);
+        let get = |n: &str| t.stages.iter().find(|s| s.0 == n).unwrap().1;
+        assert!(get("strips") > 0.0 && get("background") > 0.0, "{:?}", t.stages);
+        assert!(t.to_json().contains("\"stages_ms\": {\"setup\": "), "{}", t.to_json());
+        assert!(t.stages_text().contains("background"));
     }
 
     #[test]
