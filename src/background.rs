@@ -108,10 +108,9 @@ impl TiledTexture {
 
     /// Sample of level `level` at texture coordinates (u, v) in tiles (wrapping): bilinear
     /// on level 0 (the only level that is ever magnified), nearest on the coarser levels,
-    /// which the per-row level choice keeps minified. No divisions, no libm calls; casts
-    /// through u32 (the values are small and non-negative), which compile to one
-    /// instruction where a cast to or from usize takes several.
-    #[inline]
+    /// which the per-row level choice keeps minified. The reference for `taps` and `tap`,
+    /// which the frame uses: the same values, a row of columns at a time.
+    #[cfg(test)]
     fn sample(&self, level: usize, u: f32, v: f32) -> Vec4 {
         let l = &self.levels[level.min(self.levels.len() - 1)];
         let (fu, fv) = (u - u.floor(), v - v.floor());
@@ -133,6 +132,64 @@ impl TiledTexture {
         let top = a + (b - a) * fx;
         let bot = c + (d - c) * fx;
         top + (bot - top) * fy
+    }
+}
+
+/// Columns whose ground texel addresses `TiledTexture::taps` computes at once.
+const TAPS: usize = 16;
+
+/// A row's ground texel addresses for up to `TAPS` columns: the four bilinear taps and the
+/// weights (level 0), or the nearest texel in `a` (coarser levels).
+#[derive(Default)]
+struct Taps {
+    a: [u32; TAPS],
+    b: [u32; TAPS],
+    c: [u32; TAPS],
+    d: [u32; TAPS],
+    fx: [f32; TAPS],
+    fy: [f32; TAPS],
+}
+
+impl TiledTexture {
+    /// `sample`'s texel addresses and weights for columns of ground direction `dirs` on a row
+    /// at depth `z` (u = eye + z·dir, in tiles), with the same operations per column, written
+    /// lane by lane so that they vectorise (the casts through i32: the values are small and
+    /// non-negative, so they equal `sample`'s casts through u32).
+    fn taps(&self, level: usize, eye: [f32; 2], z: f32, dirs: &[[f32; 2]], t: &mut Taps) {
+        let l = &self.levels[level.min(self.levels.len() - 1)];
+        let (w, h) = (l.w as i32, l.h as i32);
+        for (j, d) in dirs.iter().enumerate() {
+            let (u, v) = (eye[0] + z * d[0], eye[1] + z * d[1]);
+            let (fu, fv) = (u - u.floor(), v - v.floor());
+            if level > 0 {
+                let x = ((fu * l.w as f32) as i32).min(w - 1);
+                let y = ((fv * l.h as f32) as i32).min(h - 1);
+                t.a[j] = (y * w + x) as u32;
+                continue;
+            }
+            let (x, y) = (fu * l.w as f32 + 0.5, fv * l.h as f32 + 0.5);
+            let (xi, yi) = (x as i32, y as i32);
+            (t.fx[j], t.fy[j]) = (x - xi as f32, y - yi as f32);
+            let wrap = |i: i32, n: i32| if i == 0 { n - 1 } else { (i - 1).min(n - 1) };
+            let (xa, ya) = (wrap(xi, w), wrap(yi, h));
+            let (xb, yb) = (if xa + 1 == w { 0 } else { xa + 1 }, if ya + 1 == h { 0 } else { ya + 1 });
+            (t.a[j], t.b[j]) = ((ya * w + xa) as u32, (ya * w + xb) as u32);
+            (t.c[j], t.d[j]) = ((yb * w + xa) as u32, (yb * w + xb) as u32);
+        }
+    }
+
+    /// The sample of column `j` of `taps`: `sample`'s value.
+    #[inline]
+    fn tap(&self, level: usize, t: &Taps, j: usize) -> Vec4 {
+        let l = &self.levels[level.min(self.levels.len() - 1)];
+        let at = |i: u32| l.texels[i as usize];
+        if level > 0 {
+            return at(t.a[j]);
+        }
+        let (a, b, c, d) = (at(t.a[j]), at(t.b[j]), at(t.c[j]), at(t.d[j]));
+        let top = a + (b - a) * t.fx[j];
+        let bot = c + (d - c) * t.fx[j];
+        top + (bot - top) * t.fy[j]
     }
 }
 
@@ -237,18 +294,25 @@ impl<'a> Background<'a> {
                 }
             }
         }
+        let dirs: Vec<[f32; 2]> = cols.iter().map(|c| c.1).collect();
+        let mut taps = Taps::default();
         for row in split..h {
             let (z, level) = (self.row_depth[row], self.row_level[row] as usize);
             let (word, bit) = (row / 64, row % 64);
-            for (i, (_, d, _)) in cols.iter().enumerate() {
-                if opaque[i * words + word] >> bit & 1 == 1 {
-                    continue;
+            let open = |i: usize| opaque[i * words + word] >> bit & 1 == 0;
+            let Some(g) = self.ground else {
+                for i in (0..n).filter(|&i| open(i)) {
+                    under(&mut strip[i * h + row], self.ground_color);
                 }
-                let c = match self.ground {
-                    Some(g) => g.sample(level, self.eye_uv[0] + z * d[0], self.eye_uv[1] + z * d[1]),
-                    None => self.ground_color,
-                };
-                under(&mut strip[i * h + row], c);
+                continue;
+            };
+            // The row's texel addresses for a chunk of columns at once (plain arrays: the
+            // arithmetic vectorises), then the texels of the open pixels.
+            for (k, chunk) in dirs.chunks(TAPS).enumerate() {
+                g.taps(level, self.eye_uv, z, chunk, &mut taps);
+                for j in (0..chunk.len()).filter(|&j| open(k * TAPS + j)) {
+                    under(&mut strip[(k * TAPS + j) * h + row], g.tap(level, &taps, j));
+                }
             }
         }
     }
@@ -406,6 +470,26 @@ mod tests {
                     p.at_blended(&pano, row, first, &blended).truncate().to_array(),
                     "col {col} row {row}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn row_taps_sample_as_sample_does() {
+        // An odd-sized texture (wrapping at both edges), rows near and far (every level),
+        // columns fanning out, coordinates far from the origin and negative.
+        let img =
+            image::RgbaImage::from_fn(37, 23, |x, y| image::Rgba([(x * 7) as u8, (y * 11) as u8, (x * y) as u8, 255]));
+        let g = TiledTexture::from_image(&img, 1.5);
+        let dirs: Vec<[f32; 2]> = (0..TAPS).map(|i| [i as f32 * 0.37 - 2.9, -1.0 - i as f32 * 0.05]).collect();
+        let mut taps = Taps::default();
+        for level in 0..g.levels.len() + 2 {
+            for (eye, z) in [([0.25, 0.75], 1.3), ([-7.1, 3.3], 0.02), ([0.0, 0.0], 97.0), ([123.4, -56.7], 5.5)] {
+                g.taps(level, eye, z, &dirs, &mut taps);
+                for (j, d) in dirs.iter().enumerate() {
+                    let want = g.sample(level, eye[0] + z * d[0], eye[1] + z * d[1]);
+                    assert_eq!(g.tap(level, &taps, j), want, "level {level} eye {eye:?} z {z} column {j}");
+                }
             }
         }
     }
