@@ -280,8 +280,13 @@ impl<'a> Background<'a> {
                     // columns once (the panorama is magnified: rows are shared by pixels).
                     let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
-                        for (row, px) in column.iter_mut().enumerate().take(b).skip(a) {
-                            under(px, pano.at_blended(p, row, first, &blended));
+                        let mut colours = [Vec4::ZERO; TAPS];
+                        for r0 in (a..b).step_by(TAPS) {
+                            let n = TAPS.min(b - r0);
+                            pano.blended_run(p, r0, first, &blended, &mut colours[..n]);
+                            for (px, &c) in column[r0..r0 + n].iter_mut().zip(&colours) {
+                                under(px, c);
+                            }
                         }
                     }
                 }
@@ -398,16 +403,24 @@ impl PanoColumn {
         Some(lo)
     }
 
-    /// `at` from the rows `blend_rows` blended (`first` the first of them). Four lanes, so
-    /// that the lerp is one vector operation (the fourth is ignored).
+    /// `at` for screen rows `r0..r0 + out.len()` (at most `TAPS`), from the rows `blend_rows`
+    /// blended (`first` the first of them), into `out`: the rows' texel rows and weights in
+    /// one loop over plain arrays (it vectorises), then the lerps, in four lanes (one vector
+    /// operation each; the fourth lane is ignored).
     #[inline]
-    fn at_blended(&self, pano: &Panorama, row: usize, first: usize, blended: &[Vec4]) -> Vec4 {
-        let y = self.y(pano, row);
-        let y0 = y as u32 as usize;
-        let fy = y - y0 as u32 as f32;
-        // The row below y0, clamped to the image, is the next blended row (see `blend_rows`).
-        let (top, bot) = (blended[y0 - first], blended[y0 + 1 - first]);
-        (top + (bot - top) * fy) * (1.0 / 255.0)
+    fn blended_run(&self, pano: &Panorama, r0: usize, first: usize, blended: &[Vec4], out: &mut [Vec4]) {
+        let (mut at, mut fy) = ([0u32; TAPS], [0.0f32; TAPS]);
+        for (k, (at, fy)) in at.iter_mut().zip(&mut fy).enumerate().take(out.len()) {
+            // y ≥ 0 (clamped): the cast through i32 is the floor.
+            let y = self.y(pano, r0 + k);
+            let y0 = y as i32;
+            (*at, *fy) = ((y0 - first as i32) as u32, y - y0 as f32);
+        }
+        for ((o, &at), &fy) in out.iter_mut().zip(&at).zip(&fy) {
+            // The row below y0, clamped to the image, is the next blended row (`blend_rows`).
+            let (top, bot) = (blended[at as usize], blended[at as usize + 1]);
+            *o = (top + (bot - top) * fy) * (1.0 / 255.0);
+        }
     }
 
     /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
@@ -464,12 +477,13 @@ mod tests {
             let slope = proj.column_slope(col);
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
             let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
-            for row in 0..50 {
-                assert_eq!(
-                    p.at(&pano, row),
-                    p.at_blended(&pano, row, first, &blended).truncate().to_array(),
-                    "col {col} row {row}"
-                );
+            // Runs of every length from several starts, as the sky loop takes them.
+            for (r0, n) in [(0, TAPS), (16, TAPS), (3, 1), (40, 10), (49, 1), (7, 5)] {
+                let mut out = [Vec4::ZERO; TAPS];
+                p.blended_run(&pano, r0, first, &blended, &mut out[..n]);
+                for (k, c) in out[..n].iter().enumerate() {
+                    assert_eq!(p.at(&pano, r0 + k), c.truncate().to_array(), "col {col} row {}", r0 + k);
+                }
             }
         }
     }
