@@ -312,8 +312,12 @@ impl<'a> Background<'a> {
                 continue;
             };
             // The row's texel addresses for a chunk of columns at once (plain arrays: the
-            // arithmetic vectorises), then the texels of the open pixels.
+            // arithmetic vectorises), then the texels of the open pixels; nothing for a chunk
+            // that sprites cover on this row.
             for (k, chunk) in dirs.chunks(TAPS).enumerate() {
+                if !(0..chunk.len()).any(|j| open(k * TAPS + j)) {
+                    continue;
+                }
                 g.taps(level, self.eye_uv, z, chunk, &mut taps);
                 for j in (0..chunk.len()).filter(|&j| open(k * TAPS + j)) {
                     under(&mut strip[(k * TAPS + j) * h + row], g.tap(level, &taps, j));

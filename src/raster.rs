@@ -140,7 +140,6 @@ impl<C: Default> ColumnDrawer<C> {
         opaque: &mut [u64],
     ) -> Option<(usize, usize)> {
         let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len())?;
-
         let view = sprite.view;
         let (mut first, mut end) = (map.first, map.end);
         if self.occlusion {
@@ -159,8 +158,9 @@ impl<C: Default> ColumnDrawer<C> {
         let (r_top, r_bottom) = (map.texel_row_at(first - map.first), map.texel_row_at(end - 1 - map.first));
         let touched = (r_bottom..=r_top).step_by(16).fold(0, |acc, r| acc | column[r]);
         std::hint::black_box(touched);
-        // In three phases, each a simple loop: the pixels to shade (not yet opaque, texel
-        // covered), their shading (vectorised by the shader), their compositing.
+        // In four phases, each a simple loop: the pixels to shade (not yet opaque, texel
+        // covered; by each pixel's alpha, which measured faster than walking the bits),
+        // their shading (vectorised by the shader), their encoding, their compositing.
         let n = end - first;
         let (at, rows, texels) = (&mut self.at, &mut self.rows, &mut self.texels);
         // Sized for every row, filled up to `m` (no growth checks in the loop).

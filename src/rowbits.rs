@@ -1,8 +1,9 @@
 //! One bit per row of a screen column, a word per 64 rows: which rows are (or will be) opaque.
 //!
 //! The occlusion record (`occlusion`) marks what sprites will make opaque; a strip's buffer
-//! keeps what they have made opaque, so that the compositor and the background find the
-//! pixels still open 64 rows at a time instead of reading each pixel's alpha.
+//! keeps what they have made opaque, so that the compositor finds a column's first and last
+//! open rows, and the background its runs of open pixels, 64 rows at a time instead of
+//! reading each pixel's alpha.
 
 /// The mask of bits `lo..=hi` of a word.
 #[inline]
