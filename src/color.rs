@@ -188,10 +188,12 @@ pub fn to_u8(v: f32) -> u8 {
     (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8
 }
 
-/// `to_u8` of each channel of a pixel, in float operations only, so that the four lanes
-/// convert at once: the comparisons send NaN to 0 as `to_u8` does; adding 2²³ rounds to the
-/// nearest integer, one less where that rounded up gives the floor, and the integer is then
-/// the low bits of 2²³ + floor.
+/// Each channel of a pixel, 0..1, to a byte: the nearest, ties to even (`to_u8` rounds them
+/// up; the two differ only where v·255 is exactly half an integer). In float operations only,
+/// so that the lanes convert at once: the comparisons send NaN to 0; adding 2²³ rounds to an
+/// integer (the current rounding mode, nearest-even), whose low bits are then the byte. Half
+/// the operations of flooring v·255 + ½ the same way, and the frame's packing is one of these
+/// a channel.
 #[inline]
 pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
     p.map(channel_to_u8)
@@ -201,12 +203,10 @@ pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
 #[inline(always)]
 fn channel_to_u8(v: f32) -> u8 {
     const MAGIC: f32 = 8_388_608.0;
-    let v = v * 255.0 + 0.5;
+    let v = v * 255.0;
     let v = if v > 0.0 { v } else { 0.0 };
     let v = if v < 255.0 { v } else { 255.0 };
-    let r = (v + MAGIC) - MAGIC;
-    let floor = if r > v { r - 1.0 } else { r };
-    (floor + MAGIC).to_bits() as u8
+    (v + MAGIC).to_bits() as u8
 }
 
 /// `pixel_to_u8` of every pixel of `src` into `dst` (the same length): one flat loop over
@@ -282,15 +282,23 @@ mod tests {
     use super::*;
 
     #[test]
-    fn pixel_to_u8_is_to_u8_per_channel() {
+    fn pixel_to_u8_rounds_to_nearest_ties_to_even() {
+        // The reference: v·255 clamped and rounded half to even, NaN to 0.
+        let reference = |v: f32| if v.is_nan() { 0 } else { (v * 255.0).clamp(0.0, 255.0).round_ties_even() as u8 };
         let vals = [f32::NAN, f32::NEG_INFINITY, -1.0, 0.0, 0.001, 0.5 / 255.0, 0.5, 0.999, 1.0, 1.5, f32::INFINITY];
         for (i, &a) in vals.iter().enumerate() {
             let p = [a, vals[(i + 3) % vals.len()], vals[(i + 5) % vals.len()], vals[(i + 7) % vals.len()]];
-            assert_eq!(pixel_to_u8(p), p.map(to_u8), "{p:?}");
+            assert_eq!(pixel_to_u8(p), p.map(reference), "{p:?}");
         }
+        // Ties: 0.5 and 1.5 steps go to the even byte.
+        assert_eq!(pixel_to_u8([0.5 / 255.0, 1.5 / 255.0, 2.5 / 255.0, 254.5 / 255.0]), [0, 2, 2, 254]);
         for k in 0..=100_000 {
             let v = k as f32 / 100_000.0;
-            assert_eq!(pixel_to_u8([v; 4])[0], to_u8(v), "{v}");
+            assert_eq!(pixel_to_u8([v; 4])[0], reference(v), "{v}");
+            // Off the ties, the nearest byte, as `to_u8` gives it.
+            if ((v * 255.0).fract() - 0.5).abs() > 1e-3 {
+                assert_eq!(pixel_to_u8([v; 4])[0], to_u8(v), "{v}");
+            }
         }
         let src: Vec<[f32; 4]> =
             (0..1000).map(|k| std::array::from_fn(|c| (k * 4 + c) as f32 / 3000.0 - 0.1)).collect();
