@@ -26,6 +26,38 @@ pub struct Billboard {
     pub depth: f64,
     /// Screen columns [x0, x1) the billboard may cover.
     pub cols: (u32, u32),
+    /// Per-column ray coefficients for `hit`.
+    rays: Rays,
+}
+
+/// The billboard's column rays as affine functions of x = col + ½ − cx, set up once a frame.
+/// The plane's 1/z is affine in screen x, and so is u/z: a column's hit then takes one
+/// division where the ray-plane form took seven in a dependent chain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rays {
+    /// Eye to plane along n, metres: the ray meets the plane at z = dist / w.
+    dist: f64,
+    /// w(x) = w0 + w1·x = −d·n for the ray d = forward + right·x/focal.
+    w0: f64,
+    w1: f64,
+    /// g(x) = g0 + g1·x = a·w, where a is the hit's offset along t from the base centre.
+    g0: f64,
+    g1: f64,
+    /// focal / dist, so that focal / z = w · focal / dist.
+    focal_per_dist: f64,
+    /// 1 / 2R: u = a / 2R + ½.
+    inv_width: f64,
+}
+
+impl Rays {
+    fn new(proj: &Projection, eye_rel: DVec2, n: DVec2, t: DVec2, radius: f64) -> Rays {
+        let dist = eye_rel.dot(n);
+        let (w0, w1) = (-proj.forward.dot(n), -proj.right.dot(n) / proj.focal);
+        let (et, ft, rt) = (eye_rel.dot(t), proj.forward.dot(t), proj.right.dot(t) / proj.focal);
+        // a = et + z·(d·t) with z = dist / w, so a·w = et·w + dist·(ft + rt·x).
+        let (g0, g1) = (et * w0 + dist * ft, et * w1 + dist * rt);
+        Rays { dist, w0, w1, g0, g1, focal_per_dist: proj.focal / dist, inv_width: 0.5 / radius }
+    }
 }
 
 /// Where one screen column's ray meets the billboard.
@@ -51,7 +83,8 @@ impl Billboard {
         let t = DVec2::new(n.y, -n.x);
         let yaw = n.x.atan2(n.y);
         let depth = (-eye_rel).dot(proj.forward);
-        let mut bb = Billboard { eye_rel, n, t, yaw, radius, height, depth, cols: (0, proj.width) };
+        let rays = Rays::new(proj, eye_rel, n, t, radius);
+        let mut bb = Billboard { eye_rel, n, t, yaw, radius, height, depth, cols: (0, proj.width), rays };
         if !cull {
             return Some(bb);
         }
@@ -103,22 +136,22 @@ impl Billboard {
     /// The ray through the centre of column `col` against the billboard plane.
     #[inline]
     pub fn hit(&self, proj: &Projection, col: u32) -> Option<ColumnHit> {
-        let d = proj.column_dir(col);
-        let dn = d.dot(self.n);
-        let dist = self.eye_rel.dot(self.n);
-        if dn >= 0.0 || dist <= 0.0 {
+        let k = &self.rays;
+        let x = col as f64 + 0.5 - proj.cx;
+        let w = k.w0 + k.w1 * x;
+        if !(w > 0.0 && k.dist > 0.0) {
             return None;
         }
-        let z = dist / -dn;
+        let iw = 1.0 / w;
+        let z = k.dist * iw;
         if !(z >= NEAR && z.is_finite()) {
             return None;
         }
-        let a = self.eye_rel.dot(self.t) + z * d.dot(self.t);
-        let u = (a / self.radius + 1.0) / 2.0;
+        let u = (k.g0 + k.g1 * x) * iw * k.inv_width + 0.5;
         if !(0.0..1.0).contains(&u) {
             return None;
         }
-        let f = proj.focal / z;
+        let f = k.focal_per_dist * w;
         Some(ColumnHit { u, z, y_bottom: proj.cy + f * proj.eye.y, y_top: proj.cy - f * (self.height - proj.eye.y) })
     }
 

@@ -49,10 +49,12 @@ impl ColumnMap {
         if !(px_h > 0.0) {
             return None;
         }
+        // Two divisions that do not wait for each other.
         let rows_per_px = view.height as f64 / px_h;
+        let px_per_row = px_h / view.height as f64;
         // Screen rows whose centre falls on the span's texel rows y1..=y2.
-        let y_lo = hit.y_bottom - (span.y2 + 1) as f64 / rows_per_px;
-        let y_hi = hit.y_bottom - span.y1 as f64 / rows_per_px;
+        let y_lo = hit.y_bottom - (span.y2 + 1) as f64 * px_per_row;
+        let y_hi = hit.y_bottom - span.y1 as f64 * px_per_row;
         let first = (y_lo - 0.5).ceil().max(0.0);
         let end = (y_hi - 0.5).ceil().min(h as f64);
         if !(first < end) {
