@@ -8,6 +8,7 @@
 use crate::asset::decode_png;
 use crate::camera::Projection;
 use crate::error::{Error, Result};
+use crate::num::{floor_index, floor_parts};
 use crate::rowbits;
 use glam::Vec4;
 use std::path::Path;
@@ -162,14 +163,16 @@ impl TiledTexture {
             let (u, v) = (eye[0] + z * d[0], eye[1] + z * d[1]);
             let (fu, fv) = (u - u.floor(), v - v.floor());
             if level > 0 {
-                let x = ((fu * l.w as f32) as i32).min(w - 1);
-                let y = ((fv * l.h as f32) as i32).min(h - 1);
+                let x = floor_index(fu * l.w as f32, (w - 1) as f32) as i32;
+                let y = floor_index(fv * l.h as f32, (h - 1) as f32) as i32;
                 t.a[j] = (y * w + x) as u32;
                 continue;
             }
-            let (x, y) = (fu * l.w as f32 + 0.5, fv * l.h as f32 + 0.5);
-            let (xi, yi) = (x as i32, y as i32);
-            (t.fx[j], t.fy[j]) = (x - xi as f32, y - yi as f32);
+            // x ∈ [½, w + ½): the bound w + 1 clamps nothing but NaN.
+            let (xi, fx) = floor_parts(fu * l.w as f32 + 0.5, (w + 1) as f32);
+            let (yi, fy) = floor_parts(fv * l.h as f32 + 0.5, (h + 1) as f32);
+            let (xi, yi) = (xi as i32, yi as i32);
+            (t.fx[j], t.fy[j]) = (fx, fy);
             let wrap = |i: i32, n: i32| if i == 0 { n - 1 } else { (i - 1).min(n - 1) };
             let (xa, ya) = (wrap(xi, w), wrap(yi, h));
             let (xb, yb) = (if xa + 1 == w { 0 } else { xa + 1 }, if ya + 1 == h { 0 } else { ya + 1 });
@@ -415,10 +418,9 @@ impl PanoColumn {
     fn blended_run(&self, pano: &Panorama, r0: usize, first: usize, blended: &[Vec4], out: &mut [Vec4]) {
         let (mut at, mut fy) = ([0u32; TAPS], [0.0f32; TAPS]);
         for (k, (at, fy)) in at.iter_mut().zip(&mut fy).enumerate().take(out.len()) {
-            // y ≥ 0 (clamped): the cast through i32 is the floor.
-            let y = self.y(pano, r0 + k);
-            let y0 = y as i32;
-            (*at, *fy) = ((y0 - first as i32) as u32, y - y0 as f32);
+            // y is clamped to the image already.
+            let (y0, f) = floor_parts(self.y(pano, r0 + k), (pano.height - 1) as f32);
+            (*at, *fy) = (y0 - first as u32, f);
         }
         for ((o, &at), &fy) in out.iter_mut().zip(&at).zip(&fy) {
             // The row below y0, clamped to the image, is the next blended row (`blend_rows`).

@@ -17,7 +17,8 @@
 //! 9. [`frame`] runs the stages, in depth-ordered batches, and writes a tiny-skia pixmap.
 //!
 //! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`],
-//! [`rowbits`] (a bit per row of a column: what is opaque).
+//! [`rowbits`] (a bit per row of a column: what is opaque), [`num`] (float-to-index
+//! conversions that vectorise).
 //! The walkthrough: [`walk`] (input to camera, lights, options; collision), [`hud`] (overlays),
 //! [`script`] (scripted input timelines), `window` (the minifb window, feature `window`).
 //!
@@ -44,6 +45,7 @@ pub mod error;
 pub mod frame;
 pub mod hud;
 pub mod morph;
+pub mod num;
 pub mod occlusion;
 pub mod raster;
 pub mod rowbits;
