@@ -11,6 +11,7 @@ use crate::background::OPAQUE;
 use crate::camera::Projection;
 use crate::color::{encode_run, srgb8_to_linear_table, unpack_texel};
 use crate::cull::Billboard;
+use crate::num::floor_index;
 use crate::rowbits;
 use crate::shade::Shader;
 
@@ -70,9 +71,9 @@ impl ColumnMap {
     /// The texel row that row `first + k` samples: non-increasing in `k`.
     #[inline]
     pub fn texel_row_at(&self, k: usize) -> usize {
-        // Through u32: one instruction each way (usize takes several); the same values, as
-        // rows are far below 2³² and the clamp bounds them.
-        ((self.r0 - k as u32 as f32 * self.dr).max(0.0) as u32 as usize).clamp(self.lo, self.hi)
+        // k through u32: one instruction (usize takes several); the floor in float
+        // operations (`num`), the same value as the saturating cast.
+        (floor_index(self.r0 - k as u32 as f32 * self.dr, self.hi as f32) as usize).max(self.lo)
     }
 
     /// The rows `[a, b)` of `[first, end)` whose texel rows lie in `lo..=hi` (a run: the
