@@ -104,6 +104,11 @@ pub struct SkipArgs {
     /// could cover (changes no pixel; only the time).
     #[arg(long)]
     pub no_hidden_skip: bool,
+    /// The hidden skip tests only sprites whose fresh morph has at least this many texels; a
+    /// smaller morph is made (once, then kept) rather than paying for the occlusion record
+    /// every frame. 0 tests every fresh morph.
+    #[arg(long, value_name = "N", default_value_t = crate::frame::DEFAULT_HIDDEN_MIN_TEXELS)]
+    pub hidden_min_texels: usize,
     /// Morph every frame anew instead of keeping morphed views between frames (changes no
     /// pixel; only the time: a kept morph is reused only for the same quantised yaw).
     #[arg(long)]
@@ -120,6 +125,7 @@ impl SkipArgs {
             mips: !self.no_mips,
             occlusion: !self.no_occlusion,
             hidden: !self.no_hidden_skip,
+            hidden_min_texels: self.hidden_min_texels,
             morph_cache: !self.no_morph_cache,
         }
     }

@@ -43,6 +43,9 @@ pub struct RenderOptions {
     /// With `occlusion`: skip, before morphing or setting it up, a sprite every pixel of which
     /// nearer sprites will make opaque. Changes no byte.
     pub hidden: bool,
+    /// The hidden skip tests only sprites whose fresh morph has at least this many texels
+    /// (`DEFAULT_HIDDEN_MIN_TEXELS`).
+    pub hidden_min_texels: usize,
     /// Keep morphed views between frames (keyed by asset, mode, quantised yaw and level), so
     /// that a walk re-morphs only the sprites whose viewing yaw moved. Changes no byte: the
     /// yaw is quantised whether or not the cache is on. The timedemo keeps it on, as the
@@ -59,6 +62,7 @@ impl Default for RenderOptions {
             mips: true,
             occlusion: true,
             hidden: true,
+            hidden_min_texels: DEFAULT_HIDDEN_MIN_TEXELS,
             morph_cache: true,
         }
     }
@@ -159,6 +163,22 @@ fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKe
     Some(MorphKey { asset: s.asset, mode: v.mode, yaw_step: step.rem_euclid(k), steps, level: v.level })
 }
 
+/// A fresh morph of fewer texels than this is made rather than tested for being hidden. The
+/// test needs the occlusion record built up to the sprite's batch in every frame the sprite
+/// stays fresh, and a hidden sprite stays fresh (its morph is not made): for a small morph,
+/// made once and kept, that costs more than it saves. Measured on the sway timedemo (2
+/// threads), the views stage went from 1.0 to 0.65 ms a frame (bench-1000) and from 1.8 to
+/// 0.2 ms (forest); frames that morph everything anew lose the skip of the small hidden ones
+/// (stress `--no-morph-cache`: 6% slower).
+pub const DEFAULT_HIDDEN_MIN_TEXELS: usize = 1 << 14;
+
+/// Texels of the view a morph key makes.
+fn morph_texels(scene: &Scene, k: &MorphKey) -> usize {
+    let levels = &scene.assets[k.asset].views[0];
+    let v = &levels[k.level.min(levels.len() - 1)];
+    v.width * v.height
+}
+
 /// A sprite's view for this frame: a reference view, or a morph shared with the cache.
 enum Chosen<'s> {
     Ref(&'s View),
@@ -243,11 +263,20 @@ impl Renderer {
         let t0 = Instant::now();
         let visible = self.begin_frame(scene, &proj);
         let t1 = Instant::now();
-        // Only a sprite that needs a fresh morph costs enough to be worth testing (one with a
-        // reference view or a kept morph costs little to draw: its hidden pixels are skipped
-        // one by one); the record is kept only while such sprites remain to be tested.
-        let fresh: Vec<bool> =
-            visible.iter().map(|v| skip_hidden && v.key.is_some_and(|k| !self.morphs.contains_key(&k))).collect();
+        // Only a sprite that needs a fresh, large morph costs enough to be worth testing (one
+        // with a reference view or a kept morph costs little to draw: its hidden pixels are
+        // skipped one by one; a small morph costs less than the record, see
+        // `RenderOptions::hidden_min_texels`); the record is kept only while such sprites
+        // remain.
+        let min_texels = self.options.hidden_min_texels;
+        let fresh: Vec<bool> = visible
+            .iter()
+            .map(|v| {
+                v.key.is_some_and(|k| {
+                    skip_hidden && morph_texels(scene, &k) >= min_texels && !self.morphs.contains_key(&k)
+                })
+            })
+            .collect();
         let last_fresh = fresh.iter().rposition(|&f| f);
         let (mut kept, mut chosen): (Vec<&Visible>, Vec<Chosen>) = (Vec::new(), Vec::new());
         let (mut start, mut size) = (0, FIRST_BATCH);

@@ -283,6 +283,8 @@ fn skipping_hidden_sprites_changes_no_byte_for_any_thread_count() {
             pool.install(|| {
                 let mut r = Renderer::new(&s);
                 r.options.hidden = hidden;
+                // Every fresh morph tested, however small (at these sizes, all are).
+                r.options.hidden_min_texels = 0;
                 let f = r.render(&s, &cam, w, h).data().to_vec();
                 (f, r.stats)
             })
