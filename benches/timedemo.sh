@@ -38,8 +38,13 @@ add stress-anew - assets/scenes/stress.toml --no-morph-cache
 for s in bench-1000 forest stress; do
   add "$s-anew-nohidden" - "assets/scenes/$s.toml" --no-morph-cache --no-hidden-skip
 done
+for s in bench-1000 forest; do
+  add "$s-morph-min0" - "assets/scenes/$s.toml" --hidden-min-texels 0
+  add "$s-morph-min16k" - "assets/scenes/$s.toml" --hidden-min-texels 16384
+  add "$s-morph-nohidden" - "assets/scenes/$s.toml" --no-hidden-skip
+done
 
-# Every run's "median p95 drawn hidden culled", by key, one line per pass.
+# Every run's "median p95 drawn hidden culled views", by key, one line per pass.
 declare -A runs
 for pass in $(seq "$repeats"); do
   for c in "${configs[@]}"; do
@@ -50,12 +55,13 @@ for pass in $(seq "$repeats"); do
     else
       out=$(RAYON_NUM_THREADS=$threads "$bin" timedemo $args --frames "$frames" --json 2>/dev/null)
     fi
-    line=$(sed -E 's/.*"median_ms": ([0-9.]+).*"p95_ms": ([0-9.]+).*"drawn": ([0-9]+), "hidden": ([0-9]+), "culled": ([0-9]+).*/\1 \2 \3 \4 \5/' <<< "$out")
+    line=$(sed -E 's/.*"median_ms": ([0-9.]+).*"p95_ms": ([0-9.]+).*"drawn": ([0-9]+), "hidden": ([0-9]+), "culled": ([0-9]+).*"views": ([0-9.]+).*/\1 \2 \3 \4 \5 \6/' <<< "$out")
     runs[$key]+="$line"$'\n'
   done
   echo "pass $pass of $repeats done" >&2
 done
-# The median over the passes of field $2 (1 median, 2 p95, 3 drawn, 4 hidden, 5 culled) of key $1.
+# The median over the passes of field $2 (1 median, 2 p95, 3 drawn, 4 hidden, 5 culled, 6 the
+# views stage's median) of key $1.
 med() {
   printf '%s' "${runs[$1]}" | awk -v f="$2" 'NF { v[++n] = $f } END {
     for (i = 1; i <= n; i++) for (j = i + 1; j <= n; j++) if (v[j] < v[i]) { t = v[i]; v[i] = v[j]; v[j] = t }
@@ -94,4 +100,14 @@ for s in bench-1000 forest stress; do
   a=$(med "$s-anew" 1)
   b=$(med "$s-anew-nohidden" 1)
   echo "| $s | $a | $b | $(ratio "$b" "$a") |"
+done
+
+echo
+echo "| the hidden skip, morphs kept between frames | ms/frame (median) | views and morphs stage (median ms) |"
+echo "|---|---|---|"
+for s in bench-1000 forest; do
+  echo "| $s (tests fresh morphs of 65,536 texels or more) | $(med "$s-morph" 1) | $(med "$s-morph" 6) |"
+  echo "| $s --hidden-min-texels 0 (tests every fresh morph) | $(med "$s-morph-min0" 1) | $(med "$s-morph-min0" 6) |"
+  echo "| $s --hidden-min-texels 16384 | $(med "$s-morph-min16k" 1) | $(med "$s-morph-min16k" 6) |"
+  echo "| $s --no-hidden-skip | $(med "$s-morph-nohidden" 1) | $(med "$s-morph-nohidden" 6) |"
 done

@@ -165,12 +165,14 @@ fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKe
 
 /// A fresh morph of fewer texels than this is made rather than tested for being hidden. The
 /// test needs the occlusion record built up to the sprite's batch in every frame the sprite
-/// stays fresh, and a hidden sprite stays fresh (its morph is not made): for a small morph,
-/// made once and kept, that costs more than it saves. Measured on the sway timedemo (2
-/// threads), the views stage went from 1.0 to 0.65 ms a frame (bench-1000) and from 1.8 to
-/// 0.2 ms (forest); frames that morph everything anew lose the skip of the small hidden ones
-/// (stress `--no-morph-cache`: 6% slower).
-pub const DEFAULT_HIDDEN_MIN_TEXELS: usize = 1 << 14;
+/// stays fresh, and a hidden sprite stays fresh (its morph is not made); most tested sprites
+/// are visible, and pay for the record for nothing. Only a morph far dearer than the record
+/// (about 0.5 ms a frame on two threads) is worth testing: 65,536 texels take about 2 ms to
+/// morph. On the sway timedemo (2 threads) the views stage took 1.0 ms a frame testing every
+/// fresh morph, 0.6 ms from 16,384 texels and 0.1–0.25 ms from 65,536 (bench-1000), and 1.7,
+/// 0.2 and 0.2 ms (forest); frames that morph everything anew lose the skip of the small
+/// hidden ones (stress `--no-morph-cache`: about 1.08× slower).
+pub const DEFAULT_HIDDEN_MIN_TEXELS: usize = 1 << 16;
 
 /// Texels of the view a morph key makes.
 fn morph_texels(scene: &Scene, k: &MorphKey) -> usize {
