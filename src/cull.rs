@@ -183,6 +183,58 @@ mod tests {
         assert!((h.y_bottom - 60.0).abs() < 1e-9 && (h.y_top - 40.0).abs() < 1e-9);
     }
 
+    /// The ray through column `col` against the billboard plane, solved directly (the form
+    /// `hit` had before its affine set-up): z = (eye − base)·n / −(d·n), the offset along t,
+    /// and the edges' screen rows at that depth.
+    fn hit_by_ray(b: &Billboard, proj: &Projection, col: u32) -> Option<ColumnHit> {
+        let d = proj.column_dir(col);
+        let (dn, dist) = (d.dot(b.n), b.eye_rel.dot(b.n));
+        if dn >= 0.0 || dist <= 0.0 {
+            return None;
+        }
+        let z = dist / -dn;
+        let u = ((b.eye_rel.dot(b.t) + z * d.dot(b.t)) / b.radius + 1.0) / 2.0;
+        if !(z >= NEAR && z.is_finite() && (0.0..1.0).contains(&u)) {
+            return None;
+        }
+        let f = proj.focal / z;
+        Some(ColumnHit { u, z, y_bottom: proj.cy + f * proj.eye.y, y_top: proj.cy - f * (b.height - proj.eye.y) })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 256, ..Default::default() })]
+        #[test]
+        fn affine_rays_hit_where_the_ray_meets_the_plane(
+            x in -30.0f64..30.0, z in -60.0f64..0.5, yaw_deg in -30.0f64..30.0,
+            radius in 0.05f64..3.0, height in 0.1f64..6.0, hfov in 30.0f64..120.0,
+        ) {
+            let cam = Camera { position: DVec2::ZERO, eye_height: 1.6, yaw: yaw_deg.to_radians(), hfov: hfov.to_radians(), pitch: 0.1 };
+            let p = cam.projection(160, 90);
+            let Some(b) = Billboard::new(&p, DVec2::new(x, z), radius, height, true) else { return Ok(()) };
+            let mut hits = 0;
+            for col in b.cols.0..b.cols.1 {
+                let (got, want) = (b.hit(&p, col), hit_by_ray(&b, &p, col));
+                hits += got.is_some() as usize;
+                match (got, want) {
+                    (Some(g), Some(w)) => {
+                        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + b.abs());
+                        let same = close(g.u, w.u) && close(g.z, w.z) && close(g.y_top, w.y_top) && close(g.y_bottom, w.y_bottom);
+                        proptest::prop_assert!(same, "col {}: {:?} vs {:?}", col, g, w);
+                    }
+                    (None, None) => {}
+                    // Rounding may differ only at the support's edges or at the near plane.
+                    (g, w) => {
+                        let h = g.or(w).unwrap();
+                        let edge = h.u < 1e-9 || h.u > 1.0 - 1e-9 || (h.z - NEAR).abs() < 1e-9;
+                        proptest::prop_assert!(edge, "col {}: {:?} vs {:?}", col, g, w);
+                    }
+                }
+            }
+            // A billboard wider than a column is hit in some column (the check is not vacuous).
+            proptest::prop_assert!(hits > 0 || b.cols.1 - b.cols.0 <= 2, "{:?}: no column hits", b);
+        }
+    }
+
     #[test]
     fn behind_the_camera_is_culled() {
         assert!(Billboard::new(&proj(), DVec2::new(0.0, 10.0), 1.0, 2.0, true).is_none());
