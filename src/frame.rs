@@ -109,9 +109,16 @@ pub struct FrameStats {
 struct SpriteState {
     /// Index `2·level + literal`.
     maps: Vec<Option<SupportMaps>>,
+    /// Per slot of `maps`: the lights' version and the sprite's position the maps were last
+    /// brought up to date for. While both hold, the maps need no look at the lights at all.
+    stamps: Vec<Option<LightStamp>>,
     /// Light maps of this sprite re-evaluated since the renderer was made.
     rebuilt: u64,
 }
+
+/// What a sprite's support maps depend on besides the support: the scene's lights (by the
+/// renderer's count of their changes) and the sprite's position.
+type LightStamp = (u64, glam::DVec2);
 
 /// Sprites in a frame's first depth-ordered batch; each later batch is twice as large, so
 /// that the nearest sprites, which hide the most, are drawn before the others are looked at,
@@ -202,6 +209,11 @@ pub struct Renderer {
     morphs: HashMap<MorphKey, (Option<Arc<View>>, u64)>,
     frame_no: u64,
     states: Vec<SpriteState>,
+    /// The scene's lights as of the last frame, how often they have changed, and their
+    /// colours (the same for every sprite).
+    lights_seen: Vec<crate::scene::Light>,
+    lights_version: u64,
+    colors: Vec<Vec3>,
     pub options: RenderOptions,
     pub stats: FrameStats,
 }
@@ -216,8 +228,9 @@ struct Visible {
     /// Viewing yaw in the object frame.
     phi: f64,
     mode: Mode,
+    /// Lights relative to the sprite, for the modes that shade with them and for a map
+    /// update; empty for a map mode whose maps were up to date.
     lights: Vec<ShadeLight>,
-    colors: Vec<Vec3>,
     built: usize,
     rebuilt: usize,
     /// The key of its morph, if it is morphed (computed once, at set-up).
@@ -231,6 +244,9 @@ impl Renderer {
             morphs: HashMap::new(),
             frame_no: 0,
             states: (0..scene.sprites.len()).map(|_| SpriteState::default()).collect(),
+            lights_seen: Vec::new(),
+            lights_version: 0,
+            colors: Vec::new(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
         }
@@ -396,6 +412,11 @@ impl Renderer {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
         }
         self.frame_no += 1;
+        if self.lights_seen != scene.lights {
+            self.lights_seen.clone_from(&scene.lights);
+            self.lights_version += 1;
+            self.colors = scene.lights.iter().map(|l| l.color).collect();
+        }
         self.prepare(scene, proj)
     }
 
@@ -434,7 +455,8 @@ impl Renderer {
         sprites: &[&'a Visible],
         views: &'a [Cow<View>],
     ) -> (Vec<DrawSprite<'a>>, Vec<SpriteShader<'a>>) {
-        let shaders = sprites.iter().zip(views).map(|(v, view)| shader_for(&self.states, scene, v, view)).collect();
+        let shaders =
+            sprites.iter().zip(views).map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view)).collect();
         let draws = sprites.iter().zip(views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
         (draws, shaders)
     }
@@ -492,13 +514,13 @@ impl Renderer {
 
     /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).
     fn prepare(&mut self, scene: &Scene, proj: &Projection) -> Vec<Visible> {
-        let opts = self.options;
+        let (opts, version) = (self.options, self.lights_version);
         let mut visible: Vec<Visible> = scene
             .sprites
             .par_iter()
             .zip(self.states.par_iter_mut())
             .enumerate()
-            .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, id, s, st))
+            .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, version, id, s, st))
             .collect();
         visible.sort_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
         visible
@@ -551,7 +573,13 @@ fn strip_buckets(draws: &[DrawSprite], w: usize) -> Vec<Vec<usize>> {
     buckets
 }
 
-fn shader_for<'a>(states: &'a [SpriteState], scene: &Scene, v: &'a Visible, view: &'a View) -> SpriteShader<'a> {
+fn shader_for<'a>(
+    states: &'a [SpriteState],
+    colors: &'a [Vec3],
+    scene: &Scene,
+    v: &'a Visible,
+    view: &'a View,
+) -> SpriteShader<'a> {
     let s = &scene.sprites[v.id];
     let maps = v.mode.support_maps().and_then(|lit| states[v.id].maps.get(2 * v.level + lit as usize)?.as_ref());
     SpriteShader::new(ShaderInputs {
@@ -563,7 +591,7 @@ fn shader_for<'a>(states: &'a [SpriteState], scene: &Scene, v: &'a Visible, view
         scale: s.scale as f32,
         yaw: s.yaw as f32,
         lights: &v.lights,
-        colors: &v.colors,
+        colors,
         ambient: scene.shading.ambient,
         maps,
     })
@@ -588,6 +616,7 @@ fn prepare_sprite(
     scene: &Scene,
     proj: &Projection,
     opts: &RenderOptions,
+    lights_version: u64,
     id: usize,
     s: &SpriteInstance,
     st: &mut SpriteState,
@@ -599,13 +628,13 @@ fn prepare_sprite(
     let screen_height = billboard.screen_height(proj);
     let level = if opts.mips { mip_level(asset.size().1, screen_height, levels) } else { 0 };
     let mode = opts.mode.unwrap_or(scene.shading.mode).for_asset(asset);
-    let lights = relative_lights(scene, s.position);
-    let colors = lights.iter().map(|l| l.color).collect();
+    let mut lights = Vec::new();
     let (mut built, mut rebuilt) = (0, 0);
     if let Some(literal) = mode.support_maps() {
         let slot = 2 * level + literal as usize;
         if st.maps.len() <= slot {
             st.maps.resize_with(slot + 1, || None);
+            st.stamps.resize(slot + 1, None);
         }
         let (r, h) = (billboard.radius as f32, billboard.height as f32);
         let m = crate::shade::support::rim_components((asset.map_resolution >> level).max(1));
@@ -614,17 +643,29 @@ fn prepare_sprite(
         // Keyed by the whole support: radius, height and M (another asset may share R and H).
         if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h || mp.m != m) {
             *maps = Some(SupportMaps::new(m, r, h, literal));
+            st.stamps[slot] = None;
         }
-        let n = maps.as_mut().map_or(0, |mp| mp.update(&lights));
-        if existed {
-            rebuilt = n;
-            st.rebuilt += n as u64;
-        } else {
-            built = n;
+        // The maps depend on the lights relative to the sprite: while neither the scene's
+        // lights nor the sprite moved, there is nothing to compare (with many lights and
+        // sprites, comparing each light of each sprite's maps cost more than the frame's
+        // shading).
+        let stamp = (lights_version, s.position);
+        if st.stamps[slot] != Some(stamp) {
+            lights = relative_lights(scene, s.position);
+            let n = maps.as_mut().map_or(0, |mp| mp.update(&lights));
+            st.stamps[slot] = Some(stamp);
+            if existed {
+                rebuilt = n;
+                st.rebuilt += n as u64;
+            } else {
+                built = n;
+            }
         }
+    } else {
+        lights = relative_lights(scene, s.position);
     }
     let phi = billboard.yaw - s.yaw;
-    let mut v = Visible { id, billboard, level, screen_height, phi, mode, lights, colors, built, rebuilt, key: None };
+    let mut v = Visible { id, billboard, level, screen_height, phi, mode, lights, built, rebuilt, key: None };
     v.key = morph_key(scene, &v, opts);
     Some(v)
 }
