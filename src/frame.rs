@@ -522,7 +522,9 @@ impl Renderer {
             .enumerate()
             .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, version, id, s, st))
             .collect();
-        visible.sort_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
+        // In place (no buffer the size of the list); the keys are unique (the id breaks ties),
+        // so the order is a stable sort's.
+        visible.sort_unstable_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
         visible
     }
 }
