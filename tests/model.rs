@@ -78,6 +78,33 @@ fn maps_are_re_evaluated_only_when_a_support_or_light_moves() {
     assert_eq!(per_sprite(&r), vec![1, 3, 1]);
 }
 
+#[test]
+fn a_renderer_kept_across_edits_draws_what_a_fresh_one_draws() {
+    // The maps' stamps (lights' version, sprite position) and the colours kept per frame must
+    // follow every edit: a light's colour, intensity and position, a sprite moved, a light
+    // added and removed; each frame against a renderer made for it.
+    let mut s = scene();
+    let mut kept = Renderer::new(&s);
+    let camera = cam(0.05, -0.1, 8.0);
+    let edits: [fn(&mut Scene); 7] = [
+        |_| {},
+        |s| s.lights[0].color = Vec3::new(1.0, 0.3, 0.2),
+        |s| s.lights[1].intensity = 0.2,
+        |s| s.lights[0].position.x -= 1.5,
+        |s| s.sprites[2].position.y += 0.7,
+        |s| s.lights.push(Light { position: DVec3::new(0.0, 5.0, -3.0), ..s.lights[0] }),
+        |s| {
+            s.lights.remove(0);
+        },
+    ];
+    for (i, edit) in edits.iter().enumerate() {
+        edit(&mut s);
+        let a = kept.render(&s, &camera, 160, 90).data().to_vec();
+        let b = Renderer::new(&s).render(&s, &camera, 160, 90).data().to_vec();
+        assert!(a == b, "edit {i}: the kept renderer differs from a fresh one");
+    }
+}
+
 /// Shaded image as linear RGBA rows.
 fn shade(mode: Mode, light: Vec3, yaw: f64) -> spritewalk::color::LinearImage {
     shade_sprite(&column(), yaw, &[object_light(light, 0.8, Vec3::ONE)], 0.1, mode, false)
