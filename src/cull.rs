@@ -26,7 +26,8 @@ pub struct Billboard {
     pub depth: f64,
     /// Screen columns [x0, x1) the billboard may cover.
     pub cols: (u32, u32),
-    /// Per-column ray coefficients for `hit`.
+    /// Per-column ray coefficients for `hit`, of the projection the billboard was made for
+    /// (`hit` must be given that one).
     rays: Rays,
 }
 

@@ -175,10 +175,11 @@ fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKe
 /// stays fresh, and a hidden sprite stays fresh (its morph is not made); most tested sprites
 /// are visible, and pay for the record for nothing. Only a morph far dearer than the record
 /// (about 0.5 ms a frame on two threads) is worth testing: 65,536 texels take about 2 ms to
-/// morph. On the sway timedemo (2 threads) the views stage took 1.0 ms a frame testing every
-/// fresh morph, 0.6 ms from 16,384 texels and 0.1–0.25 ms from 65,536 (bench-1000), and 1.7,
-/// 0.2 and 0.2 ms (forest); frames that morph everything anew lose the skip of the small
-/// hidden ones (stress `--no-morph-cache`: about 1.08× slower).
+/// morph. On the sway timedemo (2 threads, `benches/timedemo.sh`) the views stage took 1.0 ms
+/// a frame testing every fresh morph, 0.6 ms from 16,384 texels and 0.1 ms from 65,536
+/// (bench-1000; 0.1 ms without the skip), and 1.6, 0.2 and 0.3 ms (forest; 0.2 ms without).
+/// Frames that morph everything anew lose the skip of the small hidden ones: on stress with
+/// `--no-morph-cache` the skip's gain fell from 1.09× to 1.02×.
 pub const DEFAULT_HIDDEN_MIN_TEXELS: usize = 1 << 16;
 
 /// Texels of the view a morph key makes.
