@@ -386,7 +386,13 @@ impl PanoColumn {
     /// The texel row (minus ½, clamped) that screen row `row` samples.
     #[inline]
     fn y(&self, pano: &Panorama, row: usize) -> f32 {
-        (self.y0 + self.dy * row as u32 as f32).clamp(0.0, (pano.height - 1) as f32)
+        self.y_unclamped(row).clamp(0.0, (pano.height - 1) as f32)
+    }
+
+    /// `y` before its clamp.
+    #[inline]
+    fn y_unclamped(&self, row: usize) -> f32 {
+        self.y0 + self.dy * row as u32 as f32
     }
 
     /// Fills `out` with the panorama rows that screen rows 0..rows sample and the row below
@@ -418,8 +424,8 @@ impl PanoColumn {
     fn blended_run(&self, pano: &Panorama, r0: usize, first: usize, blended: &[Vec4], out: &mut [Vec4]) {
         let (mut at, mut fy) = ([0u32; TAPS], [0.0f32; TAPS]);
         for (k, (at, fy)) in at.iter_mut().zip(&mut fy).enumerate().take(out.len()) {
-            // y is clamped to the image already.
-            let (y0, f) = floor_parts(self.y(pano, r0 + k), (pano.height - 1) as f32);
+            // floor_parts clamps to the image as `y` does (once, not twice).
+            let (y0, f) = floor_parts(self.y_unclamped(r0 + k), (pano.height - 1) as f32);
             (*at, *fy) = (y0 - first as u32, f);
         }
         for ((o, &at), &fy) in out.iter_mut().zip(&at).zip(&fy) {

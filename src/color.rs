@@ -189,11 +189,9 @@ pub fn to_u8(v: f32) -> u8 {
 }
 
 /// Each channel of a pixel, 0..1, to a byte: the nearest, ties to even (`to_u8` rounds them
-/// up; the two differ only where v·255 is exactly half an integer). In float operations only,
-/// so that the lanes convert at once: the comparisons send NaN to 0; adding 2²³ rounds to an
-/// integer (the current rounding mode, nearest-even), whose low bits are then the byte. Half
-/// the operations of flooring v·255 + ½ the same way, and the frame's packing is one of these
-/// a channel.
+/// up; the two differ only where v·255 is exactly half an integer). In float operations only
+/// (`num::round_index`), so that the lanes convert at once: half the operations of flooring
+/// v·255 + ½ the same way, and the frame's packing is one of these a channel.
 #[inline]
 pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
     p.map(channel_to_u8)
@@ -202,11 +200,7 @@ pub fn pixel_to_u8(p: [f32; 4]) -> [u8; 4] {
 /// One lane of `pixel_to_u8`.
 #[inline(always)]
 fn channel_to_u8(v: f32) -> u8 {
-    const MAGIC: f32 = 8_388_608.0;
-    let v = v * 255.0;
-    let v = if v > 0.0 { v } else { 0.0 };
-    let v = if v < 255.0 { v } else { 255.0 };
-    (v + MAGIC).to_bits() as u8
+    crate::num::round_index(v * 255.0, 255.0) as u8
 }
 
 /// `pixel_to_u8` of every pixel of `src` into `dst` (the same length): one flat loop over

@@ -162,7 +162,7 @@ fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKe
     let s = &scene.sprites[v.id];
     let asset = &scene.assets[s.asset];
     let views = asset.view_count();
-    let width = asset.views[0][v.level.min(asset.views[0].len() - 1)].width;
+    let width = crate::morph::level_of(asset, 0, v.level).width;
     // Whole steps per reference spacing, so that reference yaws stay on the grid.
     let steps = (std::f64::consts::TAU / views as f64 * yaw_steps_per_radian(width)).ceil().max(1.0) as i64;
     let k = views as i64 * steps;
@@ -184,8 +184,7 @@ pub const DEFAULT_HIDDEN_MIN_TEXELS: usize = 1 << 16;
 
 /// Texels of the view a morph key makes.
 fn morph_texels(scene: &Scene, k: &MorphKey) -> usize {
-    let levels = &scene.assets[k.asset].views[0];
-    let v = &levels[k.level.min(levels.len() - 1)];
+    let v = crate::morph::level_of(&scene.assets[k.asset], 0, k.level);
     v.width * v.height
 }
 

@@ -152,7 +152,8 @@ pub fn plan(asset: &SpriteAsset, phi: f64, level: usize, screen_height: f64, mor
     }
 }
 
-fn level_of(asset: &SpriteAsset, k: usize, level: usize) -> &View {
+/// View `k` of `asset` at mip level `level` (the coarsest where the chain is shorter).
+pub fn level_of(asset: &SpriteAsset, k: usize, level: usize) -> &View {
     let chain = &asset.views[k];
     &chain[level.min(chain.len() - 1)]
 }

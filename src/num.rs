@@ -12,21 +12,38 @@ const MAGIC: f32 = 8_388_608.0;
 /// ⌊v⌋ with v clamped to `[0, max]` first (NaN gives 0); `max` a whole number below 2²³.
 #[inline(always)]
 pub fn floor_index(v: f32, max: f32) -> u32 {
-    let v = if v > 0.0 { v } else { 0.0 };
-    let v = if v < max { v } else { max };
-    whole_to_u32(v.floor())
+    floor_parts(v, max).0
 }
 
 /// `floor_index` and the fraction v − ⌊v⌋ of the clamped v.
 #[inline(always)]
 pub fn floor_parts(v: f32, max: f32) -> (u32, f32) {
-    let v = if v > 0.0 { v } else { 0.0 };
-    let v = if v < max { v } else { max };
+    let v = clamp(v, max);
     let f = v.floor();
     (whole_to_u32(f), v - f)
 }
 
-/// A whole number in `[0, 2²³)` as an integer: exact, as the sum is exact there.
+/// v rounded to the nearest whole number, ties to even (the float unit's rounding), with v
+/// clamped to `[0, max]` first (NaN gives 0); `max` below 2²³.
+#[inline(always)]
+pub fn round_index(v: f32, max: f32) -> u32 {
+    // The sum is rounded to a whole number, exactly the one wanted.
+    whole_to_u32(clamp(v, max))
+}
+
+/// v clamped to `[0, max]`, NaN to 0, by comparisons that compile to one select each.
+#[inline(always)]
+fn clamp(v: f32, max: f32) -> f32 {
+    let v = if v > 0.0 { v } else { 0.0 };
+    if v < max {
+        v
+    } else {
+        max
+    }
+}
+
+/// A number in `[0, 2²³)` as an integer: adding 2²³ rounds it to a whole number (exact for
+/// a whole one), which is then the sum's low mantissa bits.
 #[inline(always)]
 fn whole_to_u32(f: f32) -> u32 {
     (f + MAGIC).to_bits() - MAGIC.to_bits()
@@ -54,5 +71,15 @@ mod tests {
         let big = 8_388_607.0;
         assert_eq!(floor_index(big, big), 8_388_607);
         assert_eq!(floor_index(8_388_606.5, big), 8_388_606);
+    }
+
+    #[test]
+    fn round_index_is_nearest_ties_to_even() {
+        for k in -2000..=300_000 {
+            let v = k as f32 / 1000.0;
+            assert_eq!(round_index(v, 255.0), v.clamp(0.0, 255.0).round_ties_even() as u32, "{v}");
+        }
+        assert_eq!([0.5, 1.5, 2.5, 254.5].map(|v| round_index(v, 255.0)), [0, 2, 2, 254]);
+        assert_eq!([f32::NAN, f32::NEG_INFINITY, f32::INFINITY].map(|v| round_index(v, 255.0)), [0, 0, 255]);
     }
 }
