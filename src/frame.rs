@@ -745,9 +745,19 @@ fn columns<S: Shader>(
     strip: &mut StripBuffer,
 ) {
     let (h, words) = (proj.height as usize, (proj.height as usize).div_ceil(64));
+    // Rows every column's samples fall in (the billboard's screen box, a row wider each way
+    // for the rounding of the column hits): a column opaque over all of them is skipped
+    // before its hit and map are computed (most columns of a dense scene are).
+    let (top, bottom) = sprite.billboard.screen_rows(proj);
+    let rows =
+        ((top - 1.0).floor().max(0.0).min(h as f64) as usize, (bottom + 2.0).ceil().max(0.0).min(h as f64) as usize);
     for x in cols {
         let i = (x - x0) as usize;
-        d.draw(proj, sprite, shader, x, &mut strip.pixels[i * h..(i + 1) * h], &mut strip.opaque[i * words..][..words]);
+        let opaque = &mut strip.opaque[i * words..][..words];
+        if d.occlusion && crate::rowbits::all_set(opaque, rows.0, rows.1) {
+            continue;
+        }
+        d.draw(proj, sprite, shader, x, &mut strip.pixels[i * h..(i + 1) * h], opaque);
     }
 }
 
