@@ -113,6 +113,26 @@ pub struct SkipArgs {
     /// pixel; only the time: a kept morph is reused only for the same quantised yaw).
     #[arg(long)]
     pub no_morph_cache: bool,
+    /// Rebuild every sprite's support maps every frame instead of only when a light or the
+    /// support changed (changes no pixel; only the time).
+    #[arg(long)]
+    pub no_map_cache: bool,
+    /// Walk every row of a sprite's view columns, testing transparent texels one by one,
+    /// instead of only each column's span of covered texels.
+    #[arg(long)]
+    pub no_spans: bool,
+    /// Shade with every light everywhere, instead of skipping a light for a column or chunk
+    /// of texels where it provably adds nothing (changes no pixel; only the time).
+    #[arg(long)]
+    pub no_light_cull: bool,
+    /// Redo a column's shading set-up for every pixel and shade pixels one at a time, instead
+    /// of once a column and as one vectorised run (changes no pixel; only the time).
+    #[arg(long)]
+    pub no_hoist: bool,
+    /// Morph sprites shorter than 24 pixels and yaws next to a reference view too, instead of
+    /// taking the nearest reference view for them.
+    #[arg(long)]
+    pub no_morph_skips: bool,
 }
 
 impl SkipArgs {
@@ -127,6 +147,11 @@ impl SkipArgs {
             hidden: !self.no_hidden_skip,
             hidden_min_texels: self.hidden_min_texels,
             morph_cache: !self.no_morph_cache,
+            map_cache: !self.no_map_cache,
+            spans: !self.no_spans,
+            light_cull: !self.no_light_cull,
+            hoist: !self.no_hoist,
+            morph_skips: !self.no_morph_skips,
         }
     }
 }

@@ -51,6 +51,23 @@ pub struct RenderOptions {
     /// yaw is quantised whether or not the cache is on. The timedemo keeps it on, as the
     /// window does (`--no-morph-cache` to morph every frame anew).
     pub morph_cache: bool,
+    /// Keep each sprite's support maps between frames and re-evaluate a light's map only when
+    /// that light or the support changed (else every map is rebuilt every frame). Changes no
+    /// byte.
+    pub map_cache: bool,
+    /// Walk only each view column's span of covered texels (else every row of the column,
+    /// transparent ones tested and dropped one by one).
+    pub spans: bool,
+    /// Skip a light for a column (cylinder) or a chunk of texels (normal map) where it
+    /// provably adds nothing. Changes no byte.
+    pub light_cull: bool,
+    /// Do a column's set-up (rim index, Nc, the rim light vectors, the light cull) once and
+    /// shade its pixels as one vectorised run (else the set-up again for every pixel, and each
+    /// pixel shaded alone). Changes no byte.
+    pub hoist: bool,
+    /// Take the nearest reference view for sprites under `MIN_MORPH_SCREEN_HEIGHT` pixels and
+    /// for yaws within `NEAREST_EPSILON` of a reference view (else morph them too).
+    pub morph_skips: bool,
 }
 
 impl Default for RenderOptions {
@@ -64,6 +81,25 @@ impl Default for RenderOptions {
             hidden: true,
             hidden_min_texels: DEFAULT_HIDDEN_MIN_TEXELS,
             morph_cache: true,
+            map_cache: true,
+            spans: true,
+            light_cull: true,
+            hoist: true,
+            morph_skips: true,
+        }
+    }
+}
+
+impl RenderOptions {
+    /// The morph's parameters under these options (`morph_skips` off: morph tiny sprites and
+    /// yaws near a reference view too; a yaw exactly on one still takes it, the morph's
+    /// identity).
+    pub fn morph_params(&self) -> crate::morph::MorphParams {
+        let p = crate::morph::MorphParams::default();
+        if self.morph_skips {
+            p
+        } else {
+            crate::morph::MorphParams { epsilon: 0.0, min_screen_height: 0.0, ..p }
         }
     }
 }
@@ -156,7 +192,7 @@ impl MorphKey {
 }
 
 fn morph_key(scene: &Scene, v: &Visible, opts: &RenderOptions) -> Option<MorphKey> {
-    if !opts.morph || !(v.screen_height >= crate::morph::MIN_MORPH_SCREEN_HEIGHT) {
+    if !opts.morph || !(v.screen_height >= opts.morph_params().min_screen_height) {
         return None;
     }
     let s = &scene.sprites[v.id];
@@ -306,7 +342,7 @@ impl Renderer {
                 .collect();
             let views = self.choose_views(scene, &batch);
             if last_fresh.is_some_and(|last| end <= last) {
-                mark_batch(&mut cov, &proj, &batch, &views);
+                mark_batch(&mut cov, &proj, &batch, &views, self.options.spans);
             }
             kept.extend(batch);
             chosen.extend(views);
@@ -333,7 +369,7 @@ impl Renderer {
         out: &mut Pixmap,
     ) -> StageTimes {
         let (w, h) = (proj.width as usize, proj.height as usize);
-        let occlusion = self.options.occlusion;
+        let opts = self.options;
         let views = prepare_views(scene, kept, chosen);
         let (draws, shaders) = self.plan(scene, kept, &views);
         let buckets = strip_buckets(&draws, w);
@@ -348,7 +384,7 @@ impl Renderer {
                 let t0 = Instant::now();
                 buf.reset(STRIP.min(w - x0), h);
                 let t1 = Instant::now();
-                draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, occlusion);
+                draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, &opts);
                 let t2 = Instant::now();
                 bg.fill_strip(x0 as u32, h, &mut buf.pixels, &buf.opaque, words);
                 let t3 = Instant::now();
@@ -376,12 +412,14 @@ impl Renderer {
             bg.fill_strip((s * STRIP) as u32, h, &mut strip.pixels, &strip.opaque, h.div_ceil(64));
             blit_columns(&mut out, &strip.pixels, h, s * STRIP);
         }
+        // Every pixel composited (no front-to-back early out), under the frame's other options.
+        let options = RenderOptions { occlusion: false, ..self.options };
         self.with_plan(scene, &proj, |draws, shaders| {
             for i in (0..draws.len()).rev() {
                 let (x0, x1) = draws[i].billboard.cols;
                 let mut layer = StripBuffer::default();
                 layer.reset((x1 - x0) as usize, h);
-                draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, false);
+                draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, &options);
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
                 blit_columns(&mut pm, &layer.pixels, h, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
@@ -455,8 +493,11 @@ impl Renderer {
         sprites: &[&'a Visible],
         views: &'a [Cow<View>],
     ) -> (Vec<DrawSprite<'a>>, Vec<SpriteShader<'a>>) {
-        let shaders =
-            sprites.iter().zip(views).map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view)).collect();
+        let shaders = sprites
+            .iter()
+            .zip(views)
+            .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, self.options.light_cull))
+            .collect();
         let draws = sprites.iter().zip(views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
         (draws, shaders)
     }
@@ -475,7 +516,8 @@ impl Renderer {
             .into_par_iter()
             .map(|k| {
                 let asset = scene.assets[k.asset].for_mode(k.mode);
-                let view = crate::morph::select(asset, k.phi(asset.view_count()), k.level, f64::INFINITY, true);
+                let phi = k.phi(asset.view_count());
+                let view = crate::morph::select_with(asset, phi, k.level, f64::INFINITY, true, &opts.morph_params());
                 (
                     k,
                     match view {
@@ -502,7 +544,8 @@ impl Renderer {
                         let s = &scene.sprites[v.id];
                         let asset = scene.assets[s.asset].for_mode(v.mode);
                         let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
-                        match crate::morph::select(asset, phi, v.level, v.screen_height, opts.morph) {
+                        let params = opts.morph_params();
+                        match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
                             Cow::Borrowed(b) => Chosen::Ref(b),
                             Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
                         }
@@ -549,12 +592,12 @@ fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) ->
 
 /// Records in `cov` what the batch's sprites will make opaque, strip by strip in parallel
 /// (each strip owns its columns of the record).
-fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: &[Chosen]) {
+fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: &[Chosen], spans: bool) {
     let words = cov.words();
     cov.bits_mut().par_chunks_mut(STRIP * words).enumerate().for_each(|(s, bits)| {
         let cols = (s * STRIP) as u32..(s * STRIP) as u32 + (bits.len() / words) as u32;
         for (v, c) in batch.iter().zip(views) {
-            crate::occlusion::mark(bits, words, proj, &v.billboard, c.view(), cols.clone());
+            crate::occlusion::mark(bits, words, proj, &v.billboard, c.view(), cols.clone(), spans);
         }
     });
 }
@@ -581,6 +624,7 @@ fn shader_for<'a>(
     scene: &Scene,
     v: &'a Visible,
     view: &'a View,
+    cull_lights: bool,
 ) -> SpriteShader<'a> {
     let s = &scene.sprites[v.id];
     let maps = v.mode.support_maps().and_then(|lit| states[v.id].maps.get(2 * v.level + lit as usize)?.as_ref());
@@ -596,6 +640,7 @@ fn shader_for<'a>(
         colors,
         ambient: scene.shading.ambient,
         maps,
+        cull_lights,
     })
 }
 
@@ -643,7 +688,8 @@ fn prepare_sprite(
         let maps = &mut st.maps[slot];
         let existed = maps.is_some();
         // Keyed by the whole support: radius, height and M (another asset may share R and H).
-        if maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h || mp.m != m) {
+        // Without the map cache, every map is made anew every frame.
+        if !opts.map_cache || maps.as_ref().is_none_or(|mp| mp.radius != r || mp.height != h || mp.m != m) {
             *maps = Some(SupportMaps::new(m, r, h, literal));
             st.stamps[slot] = None;
         }
@@ -714,11 +760,11 @@ fn draw_strip(
     order: &[usize],
     x0: u32,
     strip: &mut StripBuffer,
-    occlusion: bool,
+    opts: &RenderOptions,
 ) {
     let h = proj.height as usize;
     let x1 = x0 + (strip.pixels.len() / h) as u32;
-    let mut d = Drawers::new(occlusion);
+    let mut d = Drawers::new(opts);
     for &i in order {
         let (sprite, shader) = (&draws[i], &shaders[i]);
         let (a, b) = sprite.billboard.cols;
@@ -770,14 +816,15 @@ struct Drawers {
 }
 
 impl Drawers {
-    fn new(occlusion: bool) -> Self {
-        Drawers {
-            unshaded: ColumnDrawer::new(occlusion),
-            flat: ColumnDrawer::new(occlusion),
-            cylinder: ColumnDrawer::new(occlusion),
-            normalmap: ColumnDrawer::new(occlusion),
-        }
+    fn new(opts: &RenderOptions) -> Self {
+        Drawers { unshaded: drawer(opts), flat: drawer(opts), cylinder: drawer(opts), normalmap: drawer(opts) }
     }
+}
+
+fn drawer<C: Default>(opts: &RenderOptions) -> ColumnDrawer<C> {
+    let mut d = ColumnDrawer::new(opts.occlusion);
+    (d.spans, d.hoist) = (opts.spans, opts.hoist);
+    d
 }
 
 /// Splits the pixmap's rows into per-strip segments: `result[s][y]` is the part of row `y`
@@ -859,6 +906,7 @@ pub fn shade_sprite(
         colors: &colors,
         ambient,
         maps: maps.as_ref(),
+        cull_lights: true,
     });
     crate::shade::shade_view(&shader, &view)
 }

@@ -69,11 +69,13 @@ pub fn mark(
     billboard: &Billboard,
     view: &View,
     cols: std::ops::Range<u32>,
+    spans: bool,
 ) {
     let h = proj.height as usize;
     let (x0, x1) = (billboard.cols.0.max(cols.start), billboard.cols.1.min(cols.end));
     for x in x0..x1 {
-        let Some(map) = ColumnMap::new(proj, billboard, view, x, h) else { continue };
+        // The compositor's own map (`spans` as it draws), so that the two agree to the bit.
+        let Some(map) = ColumnMap::new(proj, billboard, view, x, h, spans) else { continue };
         let Some(run) = view.solid.get(map.c).copied().flatten() else { continue };
         let (first, end) = map.rows_sampling(run.y1 as usize, run.y2 as usize);
         set_rows(&mut bits[(x - cols.start) as usize * words..][..words], first, end);
@@ -190,7 +192,7 @@ mod tests {
             let Some(bb) = Billboard::new(&proj, glam::DVec2::new(x, -z), 0.5, 2.0, true) else { return Ok(()) };
             let mut cov = Coverage::new(width as usize, height as usize);
             let words = cov.words();
-            mark(cov.bits_mut(), words, &proj, &bb, &v, 0..width);
+            mark(cov.bits_mut(), words, &proj, &bb, &v, 0..width, true);
             let mut drawer = ColumnDrawer::<()>::new(true);
             let sprite = DrawSprite { billboard: bb, view: &v };
             for col in 0..width as usize {

@@ -6,7 +6,7 @@
 //! through the per-column spans and, optionally, pixels that are already opaque (found 64
 //! rows at a time from the column's opaque bits, `rowbits`).
 
-use crate::asset::View;
+use crate::asset::{Span, View};
 use crate::background::OPAQUE;
 use crate::camera::Projection;
 use crate::color::{encode_run, srgb8_to_linear_table, unpack_texel};
@@ -40,12 +40,20 @@ pub struct ColumnMap {
 
 impl ColumnMap {
     /// The map of column `x` of a frame `h` rows high, or `None` when the column shows none
-    /// of the view.
+    /// of the view. With `spans` false, the map covers every row of the view column, its
+    /// transparent rows too (the cost of drawing without the spans, to measure them).
     #[inline]
-    pub fn new(proj: &Projection, billboard: &Billboard, view: &View, x: u32, h: usize) -> Option<ColumnMap> {
+    pub fn new(
+        proj: &Projection,
+        billboard: &Billboard,
+        view: &View,
+        x: u32,
+        h: usize,
+        spans: bool,
+    ) -> Option<ColumnMap> {
         let hit = billboard.hit(proj, x)?;
         let c = ((hit.u * view.width as f64) as usize).min(view.width - 1);
-        let span = view.spans[c]?;
+        let span = if spans { view.spans[c]? } else { Span { y1: 0, y2: view.height.checked_sub(1)? as u32 } };
         let px_h = hit.y_bottom - hit.y_top;
         if !(px_h > 0.0) {
             return None;
@@ -107,6 +115,10 @@ pub struct ColumnDrawer<C> {
     decode: &'static [f32; 256],
     /// Skip pixels that are already opaque (front-to-back early out).
     pub occlusion: bool,
+    /// Walk only the view column's span (`RenderOptions::spans`).
+    pub spans: bool,
+    /// One column set-up and one vectorised run per column (`RenderOptions::hoist`).
+    pub hoist: bool,
     /// The pixels of the current column to shade: screen row, texel row, texel, and the
     /// shaded colour.
     at: Vec<u32>,
@@ -116,12 +128,14 @@ pub struct ColumnDrawer<C> {
 }
 
 impl<C: Default> ColumnDrawer<C> {
-    /// A drawer with fresh scratch.
+    /// A drawer with fresh scratch, every skip on but `occlusion` as given.
     pub fn new(occlusion: bool) -> Self {
         ColumnDrawer {
             col: C::default(),
             decode: srgb8_to_linear_table(),
             occlusion,
+            spans: true,
+            hoist: true,
             at: Vec::new(),
             rows: Vec::new(),
             texels: Vec::new(),
@@ -142,7 +156,7 @@ impl<C: Default> ColumnDrawer<C> {
         accum: &mut [[f32; 4]],
         opaque: &mut [u64],
     ) -> Option<(usize, usize)> {
-        let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len())?;
+        let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len(), self.spans)?;
         let view = sprite.view;
         let (mut first, mut end) = (map.first, map.end);
         if self.occlusion {
@@ -190,7 +204,16 @@ impl<C: Default> ColumnDrawer<C> {
         }
         let (at, texels) = (&at[..m], &texels[..m]);
         self.rgb.resize(m, [0.0; 3]);
-        shader.pixels(&self.col, &rows[..m], texels, &mut self.rgb);
+        if self.hoist {
+            shader.pixels(&self.col, &rows[..m], texels, &mut self.rgb);
+        } else {
+            // The column's set-up again for each pixel, and the pixel shaded alone (`pixel`
+            // gives the bits `pixels` gives): what the hoisting saves.
+            for ((&r, &texel), rgb) in rows[..m].iter().zip(texels).zip(&mut self.rgb) {
+                shader.column(c, &mut self.col);
+                *rgb = shader.pixel(&self.col, r as usize, texel);
+            }
+        }
         // Encoded in one flat loop, which vectorises; composited on the encoded values.
         encode_run(self.rgb.as_flattened_mut());
         for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {

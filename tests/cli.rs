@@ -263,3 +263,31 @@ fn help_explains_the_commands() {
         assert!(out.contains(c), "{out}");
     }
 }
+
+#[test]
+fn every_skip_has_a_switch() {
+    // Issue 8: a switch per skip, so that its effect can be measured; all at once here.
+    let dir = temp_dir("timedemo-switches");
+    let scene = write_scene(&dir, "");
+    let switches = [
+        "--no-morph-skips",
+        "--no-cull",
+        "--no-mips",
+        "--no-occlusion",
+        "--no-hidden-skip",
+        "--no-morph-cache",
+        "--no-map-cache",
+        "--no-spans",
+        "--no-light-cull",
+        "--no-hoist",
+    ];
+    let mut args = vec!["timedemo", scene.to_str().unwrap(), "--frames", "2", "--json"];
+    args.extend(switches);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("median_ms"));
+    let help = String::from_utf8_lossy(&run(&["timedemo", "--help"]).stdout).into_owned();
+    for s in switches {
+        assert!(help.contains(s), "timedemo --help lacks {s}");
+    }
+}

@@ -10,7 +10,7 @@ use common::*;
 use glam::{DVec2, DVec3, Vec3};
 use spritewalk::asset::SpriteAsset;
 use spritewalk::camera::Camera;
-use spritewalk::frame::Renderer;
+use spritewalk::frame::{RenderOptions, Renderer};
 use spritewalk::scene::{Falloff, Light, Scene, SpriteInstance};
 use spritewalk::shade::Mode;
 use std::path::{Path, PathBuf};
@@ -297,4 +297,76 @@ fn skipping_hidden_sprites_changes_no_byte_for_any_thread_count() {
         assert!(all == skipped, "skipping hidden sprites changed the {name} frame");
         assert!(frame(true, 1).0 == skipped, "one thread differs from two in {name}");
     }
+}
+
+/// A short walk drawn by one renderer kept across frames with `options` changed by `set`,
+/// against the defaults, at `w`×`h`: the frames' bytes.
+fn walk_frames(s: &Scene, set: impl Fn(&mut RenderOptions), w: u32, h: u32) -> Vec<Vec<u8>> {
+    let mut r = Renderer::new(s);
+    set(&mut r.options);
+    let start = Camera::from_start(&s.camera);
+    (0..3)
+        .map(|i| {
+            let cam = Camera { yaw: start.yaw + 0.04 * i as f64, ..start };
+            r.render(s, &cam, w, h).data().to_vec()
+        })
+        .collect()
+}
+
+#[test]
+fn the_exact_skips_switched_off_change_no_byte() {
+    // The map cache, the light cull and the hoisting (the timedemo's `--no-map-cache`,
+    // `--no-light-cull`, `--no-hoist`) only save time: off, every frame is the same. The
+    // cylinder model (bench-1000) and the normal-map shader of the hull mode (forest).
+    type Switch = fn(&mut RenderOptions);
+    let switches: [(&str, Switch); 3] = [
+        ("map cache", |o| o.map_cache = false),
+        ("light cull", |o| o.light_cull = false),
+        ("hoisting", |o| o.hoist = false),
+    ];
+    for name in ["bench-1000", "forest"] {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("assets/scenes/{name}.toml"));
+        let s = spritewalk::scene::load(&p).unwrap();
+        let on = walk_frames(&s, |_| {}, 320, 180);
+        for (what, set) in switches {
+            assert!(walk_frames(&s, set, 320, 180) == on, "{name}: the frames change without the {what}");
+        }
+    }
+}
+
+#[test]
+fn without_the_spans_only_texel_boundaries_move() {
+    // `--no-spans` walks every row of a view column (its map then starts at the column's top
+    // texel, not its span's): the same texels but where a screen row's texel row rounds the
+    // other way at a boundary.
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
+    let s = spritewalk::scene::load(&p).unwrap();
+    let (on, off) = (walk_frames(&s, |_| {}, 320, 180), walk_frames(&s, |o| o.spans = false, 320, 180));
+    for (a, b) in on.iter().zip(&off) {
+        let changed = a.iter().zip(b).filter(|(x, y)| x != y).count();
+        assert!(changed * 10_000 <= a.len(), "{changed} of {} channels changed without the spans", a.len());
+    }
+}
+
+#[test]
+fn without_the_morph_skips_small_sprites_are_morphed_too() {
+    // `--no-morph-skips`: a sprite under 24 pixels tall, seen halfway between two reference
+    // views, is morphed instead of shown in the nearest view (the frame changes), unless
+    // morphing is off altogether.
+    let mut s = small_scene(Mode::Cylinder);
+    s.sprites.truncate(1);
+    // 8 views, 45° apart: yaw 22.5° puts the camera halfway; 40 m away the sprite is about
+    // 3 pixels tall in a 128×96 frame.
+    s.sprites[0] = SpriteInstance { asset: 0, position: DVec2::new(0.0, -40.0), yaw: 22.5f64.to_radians(), scale: 1.0 };
+    let cam = camera(0.0, 0.0, 0.0, 70.0);
+    let frame = |set: fn(&mut RenderOptions)| {
+        let mut r = Renderer::new(&s);
+        set(&mut r.options);
+        r.render(&s, &cam, 128, 96).data().to_vec()
+    };
+    let on = frame(|_| {});
+    assert!(frame(|o| o.morph_skips = false) != on, "the tiny sprite was not morphed");
+    assert!(frame(|o| (o.morph_skips, o.morph) = (false, false)) == on);
+    let p = RenderOptions { morph_skips: false, ..RenderOptions::default() }.morph_params();
+    assert_eq!((p.epsilon, p.min_screen_height), (0.0, 0.0));
 }

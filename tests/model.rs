@@ -185,3 +185,24 @@ fn a_light_on_the_right_lights_the_right_side() {
         assert!(half(true) > 1.5 * half(false), "{}: right {} left {}", mode.name(), half(true), half(false));
     }
 }
+
+#[test]
+fn without_the_map_cache_every_map_is_rebuilt_every_frame_to_the_same_bytes() {
+    // `--no-map-cache` (the timedemo's switch to measure this skip): every light map of every
+    // drawn sprite re-evaluated each frame, and the frames the same as with the cache.
+    let s = scene();
+    let (mut cached, mut anew) = (Renderer::new(&s), Renderer::new(&s));
+    anew.options.map_cache = false;
+    for (i, c) in [cam(0.0, 0.0, 0.0), cam(0.05, -0.1, 4.0), cam(0.1, -0.2, 8.0)].iter().enumerate() {
+        let a = cached.render(&s, c, 160, 90).data().to_vec();
+        let b = anew.render(&s, c, 160, 90).data().to_vec();
+        assert!(a == b, "frame {i} differs without the map cache");
+        if i > 0 {
+            assert_eq!(cached.stats.maps_rebuilt, 0, "frame {i}");
+            // (A sprite at a mip level not drawn before has its maps built, not rebuilt.)
+            let made = anew.stats.maps_rebuilt + anew.stats.maps_built;
+            assert_eq!(made, anew.stats.drawn * s.lights.len(), "frame {i}");
+            assert!(anew.stats.maps_rebuilt > 0, "frame {i}");
+        }
+    }
+}

@@ -64,6 +64,8 @@ pub struct NormalMapShader<'a> {
     pub scale: f32,
     pub lights: &'a [ShadeLight],
     pub ambient: f32,
+    /// Skip, per chunk of texels, a light that provably faces none of them.
+    pub cull_lights: bool,
 }
 
 /// A column of `normalmap`: its index and its position along the image's right axis.
@@ -141,7 +143,7 @@ impl Shader for NormalMapShader<'_> {
                 }
             }
             let mut lit = [[0.0f32; CHUNK]; 3];
-            for l in self.lights.iter().filter(|l| !bounds.dark(l)) {
+            for l in self.lights.iter().filter(|l| !(self.cull_lights && bounds.dark(l))) {
                 let (q, e, inv_sq) = (l.position, l.intensity, l.inverse_square);
                 for j in 0..len {
                     let (dx, dy, dz) = (q.x - p[0][j], q.y - p[1][j], q.z - p[2][j]);
@@ -397,6 +399,7 @@ mod tests {
                 scale: 1.0,
                 lights: &[],
                 ambient: 0.0,
+                cull_lights: true,
             }
             .pixel_with(p)
         };
@@ -445,6 +448,7 @@ mod tests {
             scale: 1.0,
             lights: &lights,
             ambient: 0.1,
+            cull_lights: true,
         };
         let mut col = NormalMapColumn::default();
         for c in 0..w {

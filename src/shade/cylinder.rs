@@ -97,6 +97,8 @@ pub struct CylinderShader<'a> {
     pub spans: &'a [Option<Span>],
     pub colors: &'a [Vec3],
     pub ambient: f32,
+    /// Skip, per column, a light that provably adds nothing there (`provably_dark`).
+    pub cull_lights: bool,
 }
 
 /// What a column of the cylinder model keeps: its span and, per light not culled there, the
@@ -121,7 +123,7 @@ impl Shader for CylinderShader<'_> {
         col.lights.clear();
         for (map, &color) in self.maps.lights.iter().zip(self.colors) {
             let (lu, ll) = (map.upper[g.j], map.lower[g.j]);
-            if !provably_dark(g.nc, lu, ll) {
+            if !(self.cull_lights && provably_dark(g.nc, lu, ll)) {
                 col.lights.push(([lu.dot(g.nc), lu.y, ll.dot(g.nc), ll.y], color));
             }
         }
@@ -247,7 +249,15 @@ mod tests {
         let spans = vec![Some(Span { y1: 2, y2: 12 }); 8];
         let colors = [Vec3::ONE];
         let f = Facing::from_yaw(0.4);
-        let sh = CylinderShader { maps: &maps, facing: f, width: 8, spans: &spans, colors: &colors, ambient: 0.1 };
+        let sh = CylinderShader {
+            maps: &maps,
+            facing: f,
+            width: 8,
+            spans: &spans,
+            colors: &colors,
+            ambient: 0.1,
+            cull_lights: true,
+        };
         let mut col = CylinderColumn::default();
         for c in 0..8 {
             sh.column(c, &mut col);
@@ -279,7 +289,15 @@ mod tests {
         let spans: Vec<Option<Span>> = (0..8).map(|c| Some(Span { y1: c, y2: 100 + 3 * c })).collect();
         let colors: Vec<Vec3> = lights.iter().map(|l| l.color).collect();
         let f = Facing::from_yaw(-0.7);
-        let sh = CylinderShader { maps: &maps, facing: f, width: 8, spans: &spans, colors: &colors, ambient: 0.1 };
+        let sh = CylinderShader {
+            maps: &maps,
+            facing: f,
+            width: 8,
+            spans: &spans,
+            colors: &colors,
+            ambient: 0.1,
+            cull_lights: true,
+        };
         let mut col = CylinderColumn::default();
         for c in 0..8 {
             sh.column(c, &mut col);

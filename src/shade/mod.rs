@@ -168,6 +168,9 @@ pub struct ShaderInputs<'a> {
     pub ambient: f32,
     /// The support maps, for the modes that use them.
     pub maps: Option<&'a SupportMaps>,
+    /// Skip lights where they provably add nothing (`RenderOptions::light_cull`; changes no
+    /// value).
+    pub cull_lights: bool,
 }
 
 impl<'a> SpriteShader<'a> {
@@ -186,6 +189,7 @@ impl<'a> SpriteShader<'a> {
                     spans: &i.view.spans,
                     colors: i.colors,
                     ambient: i.ambient,
+                    cull_lights: i.cull_lights,
                 }),
                 None => flat(),
             },
@@ -206,6 +210,7 @@ impl<'a> SpriteShader<'a> {
                     scale: i.scale,
                     lights: i.lights,
                     ambient: i.ambient,
+                    cull_lights: i.cull_lights,
                 }),
                 _ => flat(),
             },

@@ -231,6 +231,7 @@ impl<'a> Shading<'a> {
             colors: &colors,
             ambient,
             maps: self.maps.as_ref(),
+            cull_lights: true,
         });
         crate::shade::shade_view(&shader, &view)
     }
