@@ -34,6 +34,15 @@ add behind - "$behind" --no-morph
 add nocull - "$behind" --no-morph --no-cull
 add empty - "$empty"
 add one 1 assets/scenes/bench-1000.toml --no-morph
+# The skips that are always on, switched off one by one (nearest view), and the morph skips.
+for s in bench-1000 forest; do
+  add "$s-mapcache" - "assets/scenes/$s.toml" --no-morph --no-map-cache
+  add "$s-spans" - "assets/scenes/$s.toml" --no-morph --no-spans
+  add "$s-lightcull" - "assets/scenes/$s.toml" --no-morph --no-light-cull
+  add "$s-hoist" - "assets/scenes/$s.toml" --no-morph --no-hoist
+  add "$s-morph-noskips" - "assets/scenes/$s.toml" --no-morph-skips
+  add "$s-anew-noskips" - "assets/scenes/$s.toml" --no-morph-cache --no-morph-skips
+done
 add stress-anew - assets/scenes/stress.toml --no-morph-cache
 for s in bench-1000 forest stress; do
   add "$s-anew-nohidden" - "assets/scenes/$s.toml" --no-morph-cache --no-hidden-skip
@@ -92,6 +101,28 @@ row "10,000 more sprites behind the camera" behind
 row "the same with --no-cull" nocull
 row "no sprite at all (background and packing only)" empty
 row "1 thread instead of 2 (RAYON_NUM_THREADS=1)" one
+
+echo
+echo "| switched off (nearest view) | bench-1000 ms/frame | vs all skips on | forest ms/frame | vs all skips on |"
+echo "|---|---|---|---|---|"
+fb=$(med forest-nearest 1)
+for sw in "mapcache --no-map-cache" "spans --no-spans" "lightcull --no-light-cull" "hoist --no-hoist"; do
+  read -r k flag <<< "$sw"
+  b1=$(med "bench-1000-$k" 1)
+  f1=$(med "forest-$k" 1)
+  echo "| $flag | $b1 | $(ratio "$b1" "$base") | $f1 | $(ratio "$f1" "$fb") |"
+done
+
+echo
+echo "| --no-morph-skips (morph sprites under 24 px and yaws next to a reference view too) | ms/frame | vs the skips on |"
+echo "|---|---|---|"
+for s in bench-1000 forest; do
+  for m in morph anew; do
+    a=$(med "$s-$m" 1)
+    b=$(med "$s-$m-noskips" 1)
+    echo "| $s, $([ "$m" = morph ] && echo "morphs kept (the sway)" || echo "morphing every frame anew") | $b | $(ratio "$b" "$a") |"
+  done
+done
 
 echo
 echo "| morphing every frame anew (--no-morph-cache) | ms/frame | --no-hidden-skip | gain of the hidden skip |"
