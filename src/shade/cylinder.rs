@@ -239,6 +239,16 @@ mod tests {
         assert!((c - Vec3::splat(0.35)).length() < 1e-6);
     }
 
+    /// The shader the tests use: 8 columns, ambient 0.1, the light cull on.
+    fn shader<'a>(
+        maps: &'a SupportMaps,
+        spans: &'a [Option<Span>],
+        colors: &'a [Vec3],
+        f: Facing,
+    ) -> CylinderShader<'a> {
+        CylinderShader { maps, facing: f, width: 8, spans, colors, ambient: 0.1, cull_lights: true }
+    }
+
     #[test]
     fn hoisted_pixel_equals_the_equations() {
         use super::super::support::{LightMap, ShadeLight, SupportMaps};
@@ -249,15 +259,7 @@ mod tests {
         let spans = vec![Some(Span { y1: 2, y2: 12 }); 8];
         let colors = [Vec3::ONE];
         let f = Facing::from_yaw(0.4);
-        let sh = CylinderShader {
-            maps: &maps,
-            facing: f,
-            width: 8,
-            spans: &spans,
-            colors: &colors,
-            ambient: 0.1,
-            cull_lights: true,
-        };
+        let sh = shader(&maps, &spans, &colors, f);
         let mut col = CylinderColumn::default();
         for c in 0..8 {
             sh.column(c, &mut col);
@@ -289,15 +291,7 @@ mod tests {
         let spans: Vec<Option<Span>> = (0..8).map(|c| Some(Span { y1: c, y2: 100 + 3 * c })).collect();
         let colors: Vec<Vec3> = lights.iter().map(|l| l.color).collect();
         let f = Facing::from_yaw(-0.7);
-        let sh = CylinderShader {
-            maps: &maps,
-            facing: f,
-            width: 8,
-            spans: &spans,
-            colors: &colors,
-            ambient: 0.1,
-            cull_lights: true,
-        };
+        let sh = shader(&maps, &spans, &colors, f);
         let mut col = CylinderColumn::default();
         for c in 0..8 {
             sh.column(c, &mut col);
