@@ -506,7 +506,7 @@ impl Renderer {
     /// computed (in parallel, each distinct key once). The viewing yaw is quantised (to 2/width
     /// radians of the level's width) before morphing, so a key fixes the result.
     fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
-        let opts = self.options;
+        let (opts, params) = (self.options, self.options.morph_params());
         let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| v.key).collect();
         let mut missing: Vec<MorphKey> =
             keys.iter().flatten().filter(|k| !self.morphs.contains_key(k)).copied().collect();
@@ -517,7 +517,7 @@ impl Renderer {
             .map(|k| {
                 let asset = scene.assets[k.asset].for_mode(k.mode);
                 let phi = k.phi(asset.view_count());
-                let view = crate::morph::select_with(asset, phi, k.level, f64::INFINITY, true, &opts.morph_params());
+                let view = crate::morph::select_with(asset, phi, k.level, f64::INFINITY, true, &params);
                 (
                     k,
                     match view {
@@ -544,7 +544,6 @@ impl Renderer {
                         let s = &scene.sprites[v.id];
                         let asset = scene.assets[s.asset].for_mode(v.mode);
                         let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
-                        let params = opts.morph_params();
                         match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
                             Cow::Borrowed(b) => Chosen::Ref(b),
                             Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
