@@ -40,6 +40,7 @@ for s in bench-1000 forest; do
   add "$s-spans" - "assets/scenes/$s.toml" --no-morph --no-spans
   add "$s-lightcull" - "assets/scenes/$s.toml" --no-morph --no-light-cull
   add "$s-hoist" - "assets/scenes/$s.toml" --no-morph --no-hoist
+  add "$s-avx2" - "assets/scenes/$s.toml" --no-morph --no-avx2
   add "$s-morph-noskips" - "assets/scenes/$s.toml" --no-morph-skips
   add "$s-anew-noskips" - "assets/scenes/$s.toml" --no-morph-cache --no-morph-skips
 done
@@ -106,7 +107,7 @@ echo
 echo "| switched off (nearest view) | bench-1000 ms/frame | vs all skips on | forest ms/frame | vs all skips on |"
 echo "|---|---|---|---|---|"
 fb=$(med forest-nearest 1)
-for sw in "mapcache --no-map-cache" "spans --no-spans" "lightcull --no-light-cull" "hoist --no-hoist"; do
+for sw in "mapcache --no-map-cache" "spans --no-spans" "lightcull --no-light-cull" "hoist --no-hoist" "avx2 --no-avx2"; do
   read -r k flag <<< "$sw"
   b1=$(med "bench-1000-$k" 1)
   f1=$(med "forest-$k" 1)

@@ -263,6 +263,7 @@ impl<'a> Background<'a> {
     /// (`words` per column). Ground rows are the outer loop so that neighbouring pixels of a
     /// row, which sample neighbouring texels, are done together (the ground texture is larger
     /// than the cache; walking it down a column misses on every row).
+    #[inline(always)]
     pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]], opaque: &[u64], words: usize) {
         let n = strip.len() / h.max(1);
         let split = self.horizon_row.min(h);
@@ -398,6 +399,7 @@ impl PanoColumn {
     /// Fills `out` with the panorama rows that screen rows 0..rows sample and the row below
     /// each (the last row repeated below the image's last), blended across the column's two
     /// texel columns exactly as `at` blends them; returns the first of those rows.
+    #[inline(always)]
     fn blend_rows(&self, pano: &Panorama, rows: usize, out: &mut Vec<Vec4>) -> Option<usize> {
         if rows == 0 {
             return None;

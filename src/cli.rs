@@ -133,6 +133,10 @@ pub struct SkipArgs {
     /// taking the nearest reference view for them.
     #[arg(long)]
     pub no_morph_skips: bool,
+    /// Run the strips' pass in the portable x86-64-v2 build even where the CPU has AVX2
+    /// (changes no pixel; only the time).
+    #[arg(long)]
+    pub no_avx2: bool,
 }
 
 impl SkipArgs {
@@ -152,6 +156,7 @@ impl SkipArgs {
             light_cull: !self.no_light_cull,
             hoist: !self.no_hoist,
             morph_skips: !self.no_morph_skips,
+            avx2: !self.no_avx2,
         }
     }
 }

@@ -176,6 +176,7 @@ pub fn encode_fast(l: f32) -> f32 {
 }
 
 /// `encode_fast` of every value of `v`, in place.
+#[inline(always)]
 pub fn encode_run(v: &mut [f32]) {
     for x in v {
         *x = encode_fast(*x);
@@ -205,6 +206,7 @@ fn channel_to_u8(v: f32) -> u8 {
 
 /// `pixel_to_u8` of every pixel of `src` into `dst` (the same length): one flat loop over
 /// the channels, which the compiler vectorises across pixels.
+#[inline(always)]
 pub fn pixels_to_u8(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
     for (o, &v) in dst.as_flattened_mut().iter_mut().zip(src.as_flattened()) {
         *o = channel_to_u8(v);

@@ -68,6 +68,9 @@ pub struct RenderOptions {
     /// Take the nearest reference view for sprites under `MIN_MORPH_SCREEN_HEIGHT` pixels and
     /// for yaws within `NEAREST_EPSILON` of a reference view (else morph them too).
     pub morph_skips: bool,
+    /// Run each strip's pass compiled for AVX2 where the CPU has it (else the portable
+    /// x86-64-v2 build). Changes no byte.
+    pub avx2: bool,
 }
 
 impl Default for RenderOptions {
@@ -86,6 +89,7 @@ impl Default for RenderOptions {
             light_cull: true,
             hoist: true,
             morph_skips: true,
+            avx2: true,
         }
     }
 }
@@ -368,29 +372,20 @@ impl Renderer {
         chosen: &[Chosen],
         out: &mut Pixmap,
     ) -> StageTimes {
-        let (w, h) = (proj.width as usize, proj.height as usize);
+        let w = proj.width as usize;
         let opts = self.options;
         let views = prepare_views(scene, kept, chosen);
         let (draws, shaders) = self.plan(scene, kept, &views);
         let buckets = strip_buckets(&draws, w);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
-        let words = h.div_ceil(64);
+        let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg, opts: &opts };
+        let avx2 = opts.avx2 && crate::simd::avx2_available();
         let times: Vec<[u64; 4]> = strip_rows(out.data_mut(), w)
             .into_par_iter()
             .zip(buckets)
             .enumerate()
             .map_init(StripBuffer::default, |buf: &mut StripBuffer, (s, (mut rows, order))| {
-                let x0 = s * STRIP;
-                let t0 = Instant::now();
-                buf.reset(STRIP.min(w - x0), h);
-                let t1 = Instant::now();
-                draw_strip(proj, &draws, &shaders, &order, x0 as u32, buf, &opts);
-                let t2 = Instant::now();
-                bg.fill_strip(x0 as u32, h, &mut buf.pixels, &buf.opaque, words);
-                let t3 = Instant::now();
-                pack_strip(&buf.pixels, h, &mut buf.bytes, &mut rows);
-                let t4 = Instant::now();
-                [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
+                pass.run(avx2, (s * STRIP) as u32, &order, buf, &mut rows)
             })
             .collect();
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
@@ -496,7 +491,7 @@ impl Renderer {
         let shaders = sprites
             .iter()
             .zip(views)
-            .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, self.options.light_cull))
+            .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, &self.options))
             .collect();
         let draws = sprites.iter().zip(views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
         (draws, shaders)
@@ -623,7 +618,7 @@ fn shader_for<'a>(
     scene: &Scene,
     v: &'a Visible,
     view: &'a View,
-    cull_lights: bool,
+    opts: &RenderOptions,
 ) -> SpriteShader<'a> {
     let s = &scene.sprites[v.id];
     let maps = v.mode.support_maps().and_then(|lit| states[v.id].maps.get(2 * v.level + lit as usize)?.as_ref());
@@ -639,7 +634,8 @@ fn shader_for<'a>(
         colors,
         ambient: scene.shading.ambient,
         maps,
-        cull_lights,
+        cull_lights: opts.light_cull,
+        avx2: opts.avx2 && crate::simd::avx2_available(),
     })
 }
 
@@ -750,8 +746,68 @@ impl StripBuffer {
     }
 }
 
+/// What every strip's pass shares: the frame's sprites, their shaders and the background.
+struct StripPass<'a> {
+    proj: &'a Projection,
+    draws: &'a [DrawSprite<'a>],
+    shaders: &'a [SpriteShader<'a>],
+    bg: &'a Background<'a>,
+    opts: &'a RenderOptions,
+}
+
+impl StripPass<'_> {
+    /// The whole pass of the strip from column `x0` (its sprites `order`, front to back):
+    /// cleared, drawn, filled with the background and packed into its `rows` of the pixmap,
+    /// the last three in their AVX2 clones when `avx2`; returns the nanoseconds of each stage.
+    fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, rows: &mut [&mut [u8]]) -> [u64; 4] {
+        let (w, h) = (self.proj.width as usize, self.proj.height as usize);
+        let t0 = Instant::now();
+        buf.reset(STRIP.min(w - x0 as usize), h);
+        let t1 = Instant::now();
+        draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, buf, self.opts);
+        let t2 = Instant::now();
+        fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, &buf.opaque, h.div_ceil(64));
+        let t3 = Instant::now();
+        pack_strip_dispatched(avx2, &buf.pixels, h, &mut buf.bytes, rows);
+        let t4 = Instant::now();
+        [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
+    }
+}
+
+crate::avx2_dispatch! {
+    /// `draw_strip`, in the AVX2 clone when asked.
+    #[allow(clippy::too_many_arguments)]
+    fn draw_strip_dispatched(
+        proj: &Projection,
+        draws: &[DrawSprite],
+        shaders: &[SpriteShader],
+        order: &[usize],
+        x0: u32,
+        strip: &mut StripBuffer,
+        opts: &RenderOptions,
+    ) = draw_strip;
+}
+
+crate::avx2_dispatch! {
+    /// `Background::fill_strip`, in the AVX2 clone when asked.
+    fn fill_strip_dispatched(
+        bg: &Background,
+        x0: u32,
+        h: usize,
+        strip: &mut [[f32; 4]],
+        opaque: &[u64],
+        words: usize,
+    ) = Background::fill_strip;
+}
+
+crate::avx2_dispatch! {
+    /// `pack_strip`, in the AVX2 clone when asked.
+    fn pack_strip_dispatched(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, rows: &mut [&mut [u8]]) = pack_strip;
+}
+
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
 /// at column `x0`, where they overlap it.
+#[inline(always)]
 fn draw_strip(
     proj: &Projection,
     draws: &[DrawSprite],
@@ -780,6 +836,7 @@ fn draw_strip(
     }
 }
 
+#[inline(always)]
 fn columns<S: Shader>(
     d: &mut ColumnDrawer<S::Column>,
     proj: &Projection,
@@ -855,6 +912,7 @@ fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
 /// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments:
 /// first in the strip's own order (a flat loop that vectorises), then transposed 4 bytes a
 /// pixel.
+#[inline(always)]
 fn pack_strip(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, rows: &mut [&mut [u8]]) {
     bytes.resize(strip.len(), [0; 4]);
     crate::color::pixels_to_u8(strip, bytes);
@@ -906,6 +964,7 @@ pub fn shade_sprite(
         ambient,
         maps: maps.as_ref(),
         cull_lights: true,
+        avx2: crate::simd::avx2_available(),
     });
     crate::shade::shade_view(&shader, &view)
 }

@@ -18,7 +18,7 @@
 //!
 //! Around it: [`bake`] (ray-cast objects, textures and the lit truth), [`color`], [`error`],
 //! [`rowbits`] (a bit per row of a column: what is opaque), [`num`] (float-to-index
-//! conversions that vectorise).
+//! conversions that vectorise), [`simd`] (the hot loops' AVX2 clone, chosen at run time).
 //! The walkthrough: [`walk`] (input to camera, lights, options; collision), [`hud`] (overlays),
 //! [`script`] (scripted input timelines), `window` (the minifb window, feature `window`).
 //!
@@ -52,6 +52,7 @@ pub mod rowbits;
 pub mod scene;
 pub mod script;
 pub mod shade;
+pub mod simd;
 pub mod timedemo;
 pub mod tradeoff;
 pub mod walk;

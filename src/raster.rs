@@ -42,7 +42,7 @@ impl ColumnMap {
     /// The map of column `x` of a frame `h` rows high, or `None` when the column shows none
     /// of the view. With `spans` false, the map covers every row of the view column, its
     /// transparent rows too (the cost of drawing without the spans, to measure them).
-    #[inline]
+    #[inline(always)]
     pub fn new(
         proj: &Projection,
         billboard: &Billboard,
@@ -92,6 +92,25 @@ impl ColumnMap {
         let a = partition(n, |k| self.texel_row_at(k) > hi);
         let b = partition(n, |k| self.texel_row_at(k) >= lo);
         (self.first + a, self.first + b.max(a))
+    }
+}
+
+/// Row `y` of a column to shade, if its texel is covered: appended at `m` to the drawer's
+/// screen rows, texel rows and texels.
+#[inline(always)]
+fn gather_row(
+    map: &ColumnMap,
+    column: &[u32],
+    decode: &[f32; 256],
+    y: usize,
+    (at, rows, texels): (&mut [u32], &mut [u32], &mut [[f32; 4]]),
+    m: &mut usize,
+) {
+    let r = map.texel_row_at(y - map.first);
+    let packed = column[r];
+    if packed >> 24 != 0 {
+        (at[*m], rows[*m], texels[*m]) = (y as u32, r as u32, unpack_texel(decode, packed));
+        *m += 1;
     }
 }
 
@@ -146,7 +165,7 @@ impl<C: Default> ColumnDrawer<C> {
     /// Draws screen column `x` of `sprite` into `accum` (the column, top row first), whose
     /// opaque rows are the set bits of `opaque` (kept up to date here); returns the rows
     /// `[first, end)` it may have composited into, if any.
-    #[inline]
+    #[inline(always)]
     pub fn draw<S: Shader<Column = C>>(
         &mut self,
         proj: &Projection,
@@ -185,22 +204,18 @@ impl<C: Default> ColumnDrawer<C> {
         rows.resize(n, 0);
         texels.resize(n, [0.0; 4]);
         let mut m = 0;
-        let mut gather = |y: usize| {
-            let r = map.texel_row_at(y - map.first);
-            let packed = column[r];
-            if packed >> 24 != 0 {
-                (at[m], rows[m], texels[m]) = (y as u32, r as u32, unpack_texel(self.decode, packed));
-                m += 1;
-            }
-        };
+        // Plain loops, not a closure: they must inline into a dispatched clone (`frame`).
+        let decode = self.decode;
         if self.occlusion {
-            for (y, px) in accum[first..end].iter().enumerate() {
+            for (k, px) in accum[first..end].iter().enumerate() {
                 if px[3] < OPAQUE {
-                    gather(first + y);
+                    gather_row(&map, column, decode, first + k, (at, rows, texels), &mut m);
                 }
             }
         } else {
-            (first..end).for_each(&mut gather);
+            for y in first..end {
+                gather_row(&map, column, decode, y, (at, rows, texels), &mut m);
+            }
         }
         let (at, texels) = (&at[..m], &texels[..m]);
         self.rgb.resize(m, [0.0; 3]);

@@ -280,6 +280,7 @@ fn every_skip_has_a_switch() {
         "--no-spans",
         "--no-light-cull",
         "--no-hoist",
+        "--no-avx2",
     ];
     let mut args = vec!["timedemo", scene.to_str().unwrap(), "--frames", "2", "--json"];
     args.extend(switches);

@@ -315,14 +315,17 @@ fn walk_frames(s: &Scene, set: impl Fn(&mut RenderOptions), w: u32, h: u32) -> V
 
 #[test]
 fn the_exact_skips_switched_off_change_no_byte() {
-    // The map cache, the light cull and the hoisting (the timedemo's `--no-map-cache`,
-    // `--no-light-cull`, `--no-hoist`) only save time: off, every frame is the same. The
-    // cylinder model (bench-1000) and the normal-map shader of the hull mode (forest).
+    // The map cache, the light cull, the hoisting and the AVX2 clones (the timedemo's
+    // `--no-map-cache`, `--no-light-cull`, `--no-hoist`, `--no-avx2`) only save time: off,
+    // every frame is the same. The cylinder model (bench-1000) and the normal-map shader of
+    // the hull mode (forest). (On a CPU without AVX2 the last compares the portable build with
+    // itself.)
     type Switch = fn(&mut RenderOptions);
-    let switches: [(&str, Switch); 3] = [
+    let switches: [(&str, Switch); 4] = [
         ("map cache", |o| o.map_cache = false),
         ("light cull", |o| o.light_cull = false),
         ("hoisting", |o| o.hoist = false),
+        ("AVX2 clones", |o| o.avx2 = false),
     ];
     for name in ["bench-1000", "forest"] {
         let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("assets/scenes/{name}.toml"));

@@ -66,6 +66,8 @@ pub struct NormalMapShader<'a> {
     pub ambient: f32,
     /// Skip, per chunk of texels, a light that provably faces none of them.
     pub cull_lights: bool,
+    /// Shade runs in the AVX2 clone (`crate::simd`; only where the CPU has it).
+    pub avx2: bool,
 }
 
 /// A column of `normalmap`: its index and its position along the image's right axis.
@@ -105,12 +107,31 @@ impl Shader for NormalMapShader<'_> {
         (Vec3::new(albedo[0], albedo[1], albedo[2]) * (Vec3::splat(self.ambient) + lit)).to_array()
     }
 
+    /// `NormalMapShader::run`, in the AVX2 clone where the CPU has it.
+    fn pixels(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        run_dispatched(self.avx2, self, col, rows, texels, out);
+    }
+}
+
+crate::avx2_dispatch! {
+    /// `NormalMapShader::run`, in the AVX2 clone when asked.
+    fn run_dispatched(
+        shader: &NormalMapShader,
+        col: &NormalMapColumn,
+        rows: &[u32],
+        texels: &[[f32; 4]],
+        out: &mut [[f32; 3]],
+    ) = NormalMapShader::run;
+}
+
+impl NormalMapShader<'_> {
     /// `pixel` over a run, in chunks of plain arrays: the texels' normals and points first,
     /// then one loop per light over the chunk (`ShadeLight::vector_at` and the clamp, written
     /// out lane by lane: the same operations in the same order, so the same values), which
     /// vectorises. Texels whose normals spread (`filtered_lambert`), rare, are shaded by
     /// `pixel` itself.
-    fn pixels(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+    #[inline(always)]
+    fn run(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
         const CHUNK: usize = 64;
         let (s, c) = col.sin_cos;
         // Touch each cache line of the rows' normals and depths first: independent loads that
@@ -400,6 +421,7 @@ mod tests {
                 lights: &[],
                 ambient: 0.0,
                 cull_lights: true,
+                avx2: false,
             }
             .pixel_with(p)
         };
@@ -449,6 +471,7 @@ mod tests {
             lights: &lights,
             ambient: 0.1,
             cull_lights: true,
+            avx2: crate::simd::avx2_available(),
         };
         let mut col = NormalMapColumn::default();
         for c in 0..w {

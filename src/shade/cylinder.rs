@@ -99,6 +99,8 @@ pub struct CylinderShader<'a> {
     pub ambient: f32,
     /// Skip, per column, a light that provably adds nothing there (`provably_dark`).
     pub cull_lights: bool,
+    /// Shade runs in the AVX2 clone (`crate::simd`; only where the CPU has it).
+    pub avx2: bool,
 }
 
 /// What a column of the cylinder model keeps: its span and, per light not culled there, the
@@ -115,6 +117,7 @@ pub struct CylinderColumn {
 impl Shader for CylinderShader<'_> {
     type Column = CylinderColumn;
 
+    #[inline(always)]
     fn column(&self, c: usize, col: &mut CylinderColumn) {
         let g = column_geometry(c, self.width, self.maps.radius, &self.facing, self.maps.m);
         let span = self.spans.get(c).copied().flatten().unwrap_or(Span { y1: 0, y2: 0 });
@@ -146,9 +149,28 @@ impl Shader for CylinderShader<'_> {
         eq7_colour(Vec3::new(albedo[0], albedo[1], albedo[2]), self.ambient, lit).to_array()
     }
 
+    /// `CylinderShader::run`, in the AVX2 clone where the CPU has it.
+    fn pixels(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        run_dispatched(self.avx2, self, col, rows, texels, out);
+    }
+}
+
+crate::avx2_dispatch! {
+    /// `CylinderShader::run`, in the AVX2 clone when asked.
+    fn run_dispatched(
+        shader: &CylinderShader,
+        col: &CylinderColumn,
+        rows: &[u32],
+        texels: &[[f32; 4]],
+        out: &mut [[f32; 3]],
+    ) = CylinderShader::run;
+}
+
+impl CylinderShader<'_> {
     /// `pixel` over a run, in chunks of plain arrays (the same operations in the same order,
     /// so the same values): one loop per light over the chunk's pixels, which vectorises.
-    fn pixels(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+    #[inline(always)]
+    fn run(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
         const CHUNK: usize = 64;
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
             let n = rows.len();
@@ -246,7 +268,7 @@ mod tests {
         colors: &'a [Vec3],
         f: Facing,
     ) -> CylinderShader<'a> {
-        CylinderShader { maps, facing: f, width: 8, spans, colors, ambient: 0.1, cull_lights: true }
+        CylinderShader { maps, facing: f, width: 8, spans, colors, ambient: 0.1, cull_lights: true, avx2: false }
     }
 
     #[test]

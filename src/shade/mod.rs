@@ -171,6 +171,9 @@ pub struct ShaderInputs<'a> {
     /// Skip lights where they provably add nothing (`RenderOptions::light_cull`; changes no
     /// value).
     pub cull_lights: bool,
+    /// Shade runs in the AVX2 clone (`RenderOptions::avx2`, where the CPU has it; changes no
+    /// value).
+    pub avx2: bool,
 }
 
 impl<'a> SpriteShader<'a> {
@@ -190,6 +193,7 @@ impl<'a> SpriteShader<'a> {
                     colors: i.colors,
                     ambient: i.ambient,
                     cull_lights: i.cull_lights,
+                    avx2: i.avx2,
                 }),
                 None => flat(),
             },
@@ -211,6 +215,7 @@ impl<'a> SpriteShader<'a> {
                     lights: i.lights,
                     ambient: i.ambient,
                     cull_lights: i.cull_lights,
+                    avx2: i.avx2,
                 }),
                 _ => flat(),
             },

@@ -232,6 +232,7 @@ impl<'a> Shading<'a> {
             ambient,
             maps: self.maps.as_ref(),
             cull_lights: true,
+            avx2: crate::simd::avx2_available(),
         });
         crate::shade::shade_view(&shader, &view)
     }
