@@ -471,18 +471,22 @@ mod tests {
             lights: &lights,
             ambient: 0.1,
             cull_lights: true,
-            avx2: crate::simd::avx2_available(),
+            avx2: false,
         };
-        let mut col = NormalMapColumn::default();
-        for c in 0..w {
-            sh.column(c, &mut col);
-            let rows: Vec<u32> = (0..h as u32).rev().collect();
-            let texels: Vec<[f32; 4]> = rows.iter().map(|&r| v.albedo[v.idx(c, r as usize)]).collect();
-            let mut run = vec![[0.0; 3]; rows.len()];
-            sh.pixels(&col, &rows, &texels, &mut run);
-            for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
-                let want = sh.pixel(&col, r as usize, *t);
-                assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "c={c} r={r}: {want:?} vs {got:?}");
+        // The portable run and, where the CPU has AVX2, its clone.
+        for avx2 in [false, crate::simd::avx2_available()] {
+            let sh = NormalMapShader { avx2, ..sh };
+            let mut col = NormalMapColumn::default();
+            for c in 0..w {
+                sh.column(c, &mut col);
+                let rows: Vec<u32> = (0..h as u32).rev().collect();
+                let texels: Vec<[f32; 4]> = rows.iter().map(|&r| v.albedo[v.idx(c, r as usize)]).collect();
+                let mut run = vec![[0.0; 3]; rows.len()];
+                sh.pixels(&col, &rows, &texels, &mut run);
+                for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
+                    let want = sh.pixel(&col, r as usize, *t);
+                    assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");
+                }
             }
         }
     }

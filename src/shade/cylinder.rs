@@ -313,18 +313,21 @@ mod tests {
         let spans: Vec<Option<Span>> = (0..8).map(|c| Some(Span { y1: c, y2: 100 + 3 * c })).collect();
         let colors: Vec<Vec3> = lights.iter().map(|l| l.color).collect();
         let f = Facing::from_yaw(-0.7);
-        let sh = shader(&maps, &spans, &colors, f);
-        let mut col = CylinderColumn::default();
-        for c in 0..8 {
-            sh.column(c, &mut col);
-            // More rows than one chunk, some outside the span (t clamps).
-            let rows: Vec<u32> = (0..150).rev().collect();
-            let texels: Vec<[f32; 4]> = rows.iter().map(|&r| [0.3 + r as f32 / 300.0, 0.5, 0.7, 1.0]).collect();
-            let mut run = vec![[0.0; 3]; rows.len()];
-            sh.pixels(&col, &rows, &texels, &mut run);
-            for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
-                let want = sh.pixel(&col, r as usize, *t);
-                assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "c={c} r={r}");
+        // The portable run and, where the CPU has AVX2, its clone.
+        for avx2 in [false, crate::simd::avx2_available()] {
+            let sh = CylinderShader { avx2, ..shader(&maps, &spans, &colors, f) };
+            let mut col = CylinderColumn::default();
+            for c in 0..8 {
+                sh.column(c, &mut col);
+                // More rows than one chunk, some outside the span (t clamps).
+                let rows: Vec<u32> = (0..150).rev().collect();
+                let texels: Vec<[f32; 4]> = rows.iter().map(|&r| [0.3 + r as f32 / 300.0, 0.5, 0.7, 1.0]).collect();
+                let mut run = vec![[0.0; 3]; rows.len()];
+                sh.pixels(&col, &rows, &texels, &mut run);
+                for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
+                    let want = sh.pixel(&col, r as usize, *t);
+                    assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");
+                }
             }
         }
     }
