@@ -133,8 +133,8 @@ pub struct SkipArgs {
     /// taking the nearest reference view for them.
     #[arg(long)]
     pub no_morph_skips: bool,
-    /// Run the strips' pass in the portable x86-64-v2 build even where the CPU has AVX2
-    /// (changes no pixel; only the time).
+    /// Run the frame's hot loops (the strips' pass and the shaders' runs) in the portable
+    /// x86-64-v2 build even where the CPU has AVX2 (changes no pixel; only the time).
     #[arg(long)]
     pub no_avx2: bool,
 }

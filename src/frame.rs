@@ -68,8 +68,8 @@ pub struct RenderOptions {
     /// Take the nearest reference view for sprites under `MIN_MORPH_SCREEN_HEIGHT` pixels and
     /// for yaws within `NEAREST_EPSILON` of a reference view (else morph them too).
     pub morph_skips: bool,
-    /// Run each strip's pass compiled for AVX2 where the CPU has it (else the portable
-    /// x86-64-v2 build). Changes no byte.
+    /// Run the strips' pass and the shaders' runs in clones compiled for AVX2 where the CPU
+    /// has it (else the portable x86-64-v2 build). Changes no byte.
     pub avx2: bool,
 }
 
@@ -488,10 +488,12 @@ impl Renderer {
         sprites: &[&'a Visible],
         views: &'a [Cow<View>],
     ) -> (Vec<DrawSprite<'a>>, Vec<SpriteShader<'a>>) {
+        // Whether the shaders' runs take the AVX2 clone: once a frame, not once a sprite.
+        let (cull_lights, avx2) = (self.options.light_cull, self.options.avx2 && crate::simd::avx2_available());
         let shaders = sprites
             .iter()
             .zip(views)
-            .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, &self.options))
+            .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, (cull_lights, avx2)))
             .collect();
         let draws = sprites.iter().zip(views).map(|(v, view)| DrawSprite { billboard: v.billboard, view }).collect();
         (draws, shaders)
@@ -618,7 +620,7 @@ fn shader_for<'a>(
     scene: &Scene,
     v: &'a Visible,
     view: &'a View,
-    opts: &RenderOptions,
+    (cull_lights, avx2): (bool, bool),
 ) -> SpriteShader<'a> {
     let s = &scene.sprites[v.id];
     let maps = v.mode.support_maps().and_then(|lit| states[v.id].maps.get(2 * v.level + lit as usize)?.as_ref());
@@ -634,8 +636,8 @@ fn shader_for<'a>(
         colors,
         ambient: scene.shading.ambient,
         maps,
-        cull_lights: opts.light_cull,
-        avx2: opts.avx2 && crate::simd::avx2_available(),
+        cull_lights,
+        avx2,
     })
 }
 
