@@ -254,6 +254,8 @@ pub struct Renderer {
     lights_seen: Vec<crate::scene::Light>,
     lights_version: u64,
     colors: Vec<Vec3>,
+    /// Each strip's finished bytes (row-major, its own width), kept between frames.
+    packed: Vec<Vec<[u8; 4]>>,
     pub options: RenderOptions,
     pub stats: FrameStats,
 }
@@ -287,6 +289,7 @@ impl Renderer {
             lights_seen: Vec::new(),
             lights_version: 0,
             colors: Vec::new(),
+            packed: Vec::new(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
         }
@@ -354,7 +357,9 @@ impl Renderer {
         }
         let hidden = visible.len() - kept.len();
         let t2 = Instant::now();
-        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out);
+        let mut packed = std::mem::take(&mut self.packed);
+        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, &mut packed);
+        self.packed = packed;
         let t3 = Instant::now();
         self.end_frame(scene, &visible, hidden);
         let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
@@ -371,6 +376,7 @@ impl Renderer {
         kept: &[&Visible],
         chosen: &[Chosen],
         out: &mut Pixmap,
+        packed: &mut Vec<Vec<[u8; 4]>>,
     ) -> StageTimes {
         let w = proj.width as usize;
         let opts = self.options;
@@ -380,16 +386,18 @@ impl Renderer {
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg, opts: &opts };
         let avx2 = opts.avx2 && crate::simd::avx2_available();
-        let times: Vec<[u64; 4]> = strip_rows(out.data_mut(), w)
-            .into_par_iter()
+        packed.resize_with(buckets.len(), Vec::new);
+        let times: Vec<[u64; 4]> = packed
+            .par_iter_mut()
             .zip(buckets)
             .enumerate()
-            .map_init(StripBuffer::default, |buf: &mut StripBuffer, (s, (mut rows, order))| {
-                pass.run(avx2, (s * STRIP) as u32, &order, buf, &mut rows)
+            .map_init(StripBuffer::default, |buf: &mut StripBuffer, (s, (bytes, order))| {
+                pass.run(avx2, (s * STRIP) as u32, &order, buf, bytes)
             })
             .collect();
+        let copy = copy_strips(packed, out.data_mut(), w);
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
-        StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3), ..StageTimes::default() }
+        StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3) + copy, ..StageTimes::default() }
     }
 
     /// The reference compositor: the same sprites, shaded and resampled by the same code, but
@@ -761,7 +769,7 @@ impl StripPass<'_> {
     /// The whole pass of the strip from column `x0` (its sprites `order`, front to back):
     /// cleared, drawn, filled with the background and packed into its `rows` of the pixmap,
     /// the last three in their AVX2 clones when `avx2`; returns the nanoseconds of each stage.
-    fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, rows: &mut [&mut [u8]]) -> [u64; 4] {
+    fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, out: &mut Vec<[u8; 4]>) -> [u64; 4] {
         let (w, h) = (self.proj.width as usize, self.proj.height as usize);
         let t0 = Instant::now();
         buf.reset(STRIP.min(w - x0 as usize), h);
@@ -770,7 +778,7 @@ impl StripPass<'_> {
         let t2 = Instant::now();
         fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, &buf.opaque, h.div_ceil(64));
         let t3 = Instant::now();
-        pack_strip_dispatched(avx2, &buf.pixels, h, &mut buf.bytes, rows);
+        pack_strip_dispatched(avx2, &buf.pixels, h, &mut buf.bytes, out);
         let t4 = Instant::now();
         [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
     }
@@ -804,7 +812,7 @@ crate::avx2_dispatch! {
 
 crate::avx2_dispatch! {
     /// `pack_strip`, in the AVX2 clone when asked.
-    fn pack_strip_dispatched(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, rows: &mut [&mut [u8]]) = pack_strip;
+    fn pack_strip_dispatched(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, out: &mut Vec<[u8; 4]>) = pack_strip;
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
@@ -885,18 +893,30 @@ fn drawer<C: Default>(opts: &RenderOptions) -> ColumnDrawer<C> {
     d
 }
 
-/// Splits the pixmap's rows into per-strip segments: `result[s][y]` is the part of row `y`
-/// that strip `s` covers, so each strip task owns its pixels without sharing a row.
-fn strip_rows(data: &mut [u8], w: usize) -> Vec<Vec<&mut [u8]>> {
-    let n = w.div_ceil(STRIP);
-    let h = data.len() / (w * 4).max(1);
-    let mut strips: Vec<Vec<&mut [u8]>> = (0..n).map(|_| Vec::with_capacity(h)).collect();
-    for row in data.chunks_exact_mut(w * 4) {
-        for (s, seg) in row.chunks_mut(STRIP * 4).enumerate() {
-            strips[s].push(seg);
-        }
-    }
-    strips
+/// Rows of the pixmap that one task of `copy_strips` copies.
+const COPY_ROWS: usize = 16;
+
+/// Copies every strip's bytes (`packed`, row-major at the strip's width) into the pixmap's
+/// rows (`data`, `w` pixels wide), in parallel over bands of rows; returns the CPU time, in
+/// nanoseconds. Each row is written whole, once.
+fn copy_strips(packed: &[Vec<[u8; 4]>], data: &mut [u8], w: usize) -> u64 {
+    let row_bytes = w * 4;
+    let times: Vec<u64> = data
+        .par_chunks_mut(row_bytes * COPY_ROWS)
+        .enumerate()
+        .map(|(band, rows)| {
+            let t = Instant::now();
+            for (k, row) in rows.chunks_exact_mut(row_bytes).enumerate() {
+                let y = band * COPY_ROWS + k;
+                for (seg, strip) in row.chunks_mut(STRIP * 4).zip(packed) {
+                    let n = seg.len() / 4;
+                    seg.copy_from_slice(strip[y * n..(y + 1) * n].as_flattened());
+                }
+            }
+            t.elapsed().as_nanos() as u64
+        })
+        .collect();
+    times.iter().sum()
 }
 
 /// Writes column-major premultiplied pixels (`h` rows per column) into `pm` from column `x0`.
@@ -911,16 +931,18 @@ fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
     }
 }
 
-/// Quantises a finished strip (column-major, premultiplied) into its pixmap row segments:
-/// first in the strip's own order (a flat loop that vectorises), then transposed 4 bytes a
-/// pixel.
+/// Quantises a finished strip (column-major, premultiplied) into `out`, row-major at the
+/// strip's width: first in the strip's own order (a flat loop that vectorises), then
+/// transposed 4 bytes a pixel.
 #[inline(always)]
-fn pack_strip(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, rows: &mut [&mut [u8]]) {
+fn pack_strip(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, out: &mut Vec<[u8; 4]>) {
     bytes.resize(strip.len(), [0; 4]);
     crate::color::pixels_to_u8(strip, bytes);
-    for (y, row) in rows.iter_mut().enumerate() {
-        for (x, px) in row.chunks_exact_mut(4).enumerate() {
-            px.copy_from_slice(&bytes[x * h + y]);
+    let n = strip.len() / h.max(1);
+    out.resize(strip.len(), [0; 4]);
+    for (y, row) in out.chunks_exact_mut(n.max(1)).enumerate() {
+        for (x, px) in row.iter_mut().enumerate() {
+            *px = bytes[x * h + y];
         }
     }
 }
