@@ -259,7 +259,7 @@ impl<'a> Background<'a> {
     }
 
     /// Composites the background under a strip of columns starting at `x0`, stored
-    /// column-major with `h` rows each, whose opaque pixels are the set bits of `opaque`
+    /// row-major (`h` rows of the strip's width), whose opaque pixels are the set bits of `opaque`
     /// (`words` per column). Ground rows are the outer loop so that neighbouring pixels of a
     /// row, which sample neighbouring texels, are done together (the ground texture is larger
     /// than the cache; walking it down a column misses on every row).
@@ -269,10 +269,11 @@ impl<'a> Background<'a> {
         let split = self.horizon_row.min(h);
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
         // The sky column by column: each screen column walks down one pair of panorama columns
-        // (stored column-major) and down its own column of the strip.
+        // (stored column-major) and down its own column of the strip (`n` pixels a row).
         let mut blended = Vec::new();
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
-            let column = &mut strip[i * h..i * h + split];
+            // Column i's rows, `n` pixels apart.
+            let column = &mut strip[i..];
             let bits = &opaque[i * words..(i + 1) * words];
             // A sky column that sprites cover entirely needs nothing (not even the blend).
             if rowbits::all_set(bits, 0, split) {
@@ -286,18 +287,18 @@ impl<'a> Background<'a> {
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
                         let mut colours = [Vec4::ZERO; TAPS];
                         for r0 in (a..b).step_by(TAPS) {
-                            let n = TAPS.min(b - r0);
-                            pano.blended_run(p, r0, first, &blended, &mut colours[..n]);
-                            for (px, &c) in column[r0..r0 + n].iter_mut().zip(&colours) {
-                                under(px, c);
+                            let k = TAPS.min(b - r0);
+                            pano.blended_run(p, r0, first, &blended, &mut colours[..k]);
+                            for (r, &c) in (r0..r0 + k).zip(&colours) {
+                                under(&mut column[r * n], c);
                             }
                         }
                     }
                 }
                 None => {
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
-                        for (row, px) in column.iter_mut().enumerate().take(b).skip(a) {
-                            under(px, sky(self.proj.row_slope(row as u32) / horiz));
+                        for row in a..b {
+                            under(&mut column[row * n], sky(self.proj.row_slope(row as u32) / horiz));
                         }
                     }
                 }
@@ -311,7 +312,7 @@ impl<'a> Background<'a> {
             let open = |i: usize| opaque[i * words + word] >> bit & 1 == 0;
             let Some(g) = self.ground else {
                 for i in (0..n).filter(|&i| open(i)) {
-                    under(&mut strip[i * h + row], self.ground_color);
+                    under(&mut strip[row * n + i], self.ground_color);
                 }
                 continue;
             };
@@ -324,7 +325,7 @@ impl<'a> Background<'a> {
                 }
                 g.taps(level, self.eye_uv, z, chunk, &mut taps);
                 for j in (0..chunk.len()).filter(|&j| open(k * TAPS + j)) {
-                    under(&mut strip[(k * TAPS + j) * h + row], g.tap(level, &taps, j));
+                    under(&mut strip[row * n + k * TAPS + j], g.tap(level, &taps, j));
                 }
             }
         }

@@ -413,7 +413,7 @@ impl Renderer {
         for s in 0..(proj.width as usize).div_ceil(STRIP) {
             strip.reset(STRIP.min(proj.width as usize - s * STRIP), h);
             bg.fill_strip((s * STRIP) as u32, h, &mut strip.pixels, &strip.opaque, h.div_ceil(64));
-            blit_columns(&mut out, &strip.pixels, h, s * STRIP);
+            blit_rows(&mut out, &strip.pixels, strip.width, s * STRIP);
         }
         // Every pixel composited (no front-to-back early out), under the frame's other options.
         let options = RenderOptions { occlusion: false, ..self.options };
@@ -424,7 +424,7 @@ impl Renderer {
                 layer.reset((x1 - x0) as usize, h);
                 draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, &options);
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
-                blit_columns(&mut pm, &layer.pixels, h, 0);
+                blit_rows(&mut pm, &layer.pixels, layer.width, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
                 out.draw_pixmap(x0 as i32, 0, pm.as_ref(), &paint, tiny_skia::Transform::identity(), None);
             }
@@ -736,14 +736,14 @@ pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize
     }
 }
 
-/// A strip of columns being drawn: its pixels (column-major, premultiplied) and, per column,
-/// a bit per row set once the pixel is opaque.
+/// A strip of columns being drawn: its pixels (row-major at the strip's width, premultiplied)
+/// and, per column, a bit per row set once the pixel is opaque.
 #[derive(Default)]
 struct StripBuffer {
     pixels: Vec<[f32; 4]>,
     opaque: Vec<u64>,
-    /// The pixels quantised, before they are transposed into the pixmap's rows.
-    bytes: Vec<[u8; 4]>,
+    /// Columns, the pixels' row stride.
+    width: usize,
 }
 
 impl StripBuffer {
@@ -753,6 +753,7 @@ impl StripBuffer {
         self.pixels.resize(n * h, [0.0; 4]);
         self.opaque.clear();
         self.opaque.resize(n * h.div_ceil(64), 0);
+        self.width = n;
     }
 }
 
@@ -778,7 +779,7 @@ impl StripPass<'_> {
         let t2 = Instant::now();
         fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, &buf.opaque, h.div_ceil(64));
         let t3 = Instant::now();
-        pack_strip_dispatched(avx2, &buf.pixels, h, &mut buf.bytes, out);
+        pack_strip_dispatched(avx2, &buf.pixels, out);
         let t4 = Instant::now();
         [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
     }
@@ -812,7 +813,7 @@ crate::avx2_dispatch! {
 
 crate::avx2_dispatch! {
     /// `pack_strip`, in the AVX2 clone when asked.
-    fn pack_strip_dispatched(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, out: &mut Vec<[u8; 4]>) = pack_strip;
+    fn pack_strip_dispatched(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>) = pack_strip;
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
@@ -827,8 +828,7 @@ fn draw_strip(
     strip: &mut StripBuffer,
     opts: &RenderOptions,
 ) {
-    let h = proj.height as usize;
-    let x1 = x0 + (strip.pixels.len() / h) as u32;
+    let x1 = x0 + strip.width as u32;
     let mut d = Drawers::new(opts);
     for &i in order {
         let (sprite, shader) = (&draws[i], &shaders[i]);
@@ -869,7 +869,7 @@ fn columns<S: Shader>(
         if d.occlusion && crate::rowbits::all_set(opaque, rows.0, rows.1) {
             continue;
         }
-        d.draw(proj, sprite, shader, x, &mut strip.pixels[i * h..(i + 1) * h], opaque);
+        d.draw(proj, sprite, shader, x, (&mut strip.pixels[i..], strip.width), opaque);
     }
 }
 
@@ -919,32 +919,24 @@ fn copy_strips(packed: &[Vec<[u8; 4]>], data: &mut [u8], w: usize) -> u64 {
     times.iter().sum()
 }
 
-/// Writes column-major premultiplied pixels (`h` rows per column) into `pm` from column `x0`.
-fn blit_columns(pm: &mut Pixmap, cols: &[[f32; 4]], h: usize, x0: usize) {
+/// Writes premultiplied pixels, row-major `n` wide, into `pm` from column `x0`.
+fn blit_rows(pm: &mut Pixmap, pixels: &[[f32; 4]], n: usize, x0: usize) {
     let w = pm.width() as usize;
     let data = pm.data_mut();
-    for (i, col) in cols.chunks_exact(h).enumerate() {
-        for (y, a) in col.iter().enumerate() {
+    for (y, row) in pixels.chunks_exact(n).enumerate() {
+        for (i, a) in row.iter().enumerate() {
             let o = (y * w + x0 + i) * 4;
             data[o..o + 4].copy_from_slice(&pixel_to_u8(*a));
         }
     }
 }
 
-/// Quantises a finished strip (column-major, premultiplied) into `out`, row-major at the
-/// strip's width: first in the strip's own order (a flat loop that vectorises), then
-/// transposed 4 bytes a pixel.
+/// Quantises a finished strip (premultiplied) into `out`, in its own row-major order: one
+/// flat loop, which vectorises.
 #[inline(always)]
-fn pack_strip(strip: &[[f32; 4]], h: usize, bytes: &mut Vec<[u8; 4]>, out: &mut Vec<[u8; 4]>) {
-    bytes.resize(strip.len(), [0; 4]);
-    crate::color::pixels_to_u8(strip, bytes);
-    let n = strip.len() / h.max(1);
+fn pack_strip(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>) {
     out.resize(strip.len(), [0; 4]);
-    for (y, row) in out.chunks_exact_mut(n.max(1)).enumerate() {
-        for (x, px) in row.iter_mut().enumerate() {
-            *px = bytes[x * h + y];
-        }
-    }
+    crate::color::pixels_to_u8(strip, out);
 }
 
 /// A light of `spritewalk shade`: object frame, white unless a colour is given.

@@ -198,7 +198,7 @@ mod tests {
             for col in 0..width as usize {
                 let mut column = vec![[0.0f32; 4]; height as usize];
                 let mut opaque = vec![0u64; words];
-                drawer.draw(&proj, &sprite, &UnshadedShader, col as u32, &mut column, &mut opaque);
+                drawer.draw(&proj, &sprite, &UnshadedShader, col as u32, (&mut column, 1), &mut opaque);
                 for (row, p) in column.iter().enumerate() {
                     if cov.bits[col * words + row / 64] >> (row % 64) & 1 == 1 {
                         prop_assert!(p[3] >= OPAQUE, "column {col} row {row}: alpha {}", p[3]);

@@ -1,7 +1,7 @@
-//! Composite stage: draws prepared sprites into a column-major frame, front to back.
+//! Composite stage: draws prepared sprites into a strip of columns, front to back.
 //!
-//! Input: one screen column of a strip's buffer (top row first, premultiplied
-//! sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
+//! Input: one screen column of a strip's buffer (top row first, its pixels a stride apart,
+//! premultiplied sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
 //! texels composited *under* what is already there (front to back), skipping transparent runs
 //! through the per-column spans and, optionally, pixels that are already opaque (found 64
 //! rows at a time from the column's opaque bits, `rowbits`).
@@ -162,9 +162,9 @@ impl<C: Default> ColumnDrawer<C> {
         }
     }
 
-    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first), whose
-    /// opaque rows are the set bits of `opaque` (kept up to date here); returns the rows
-    /// `[first, end)` it may have composited into, if any.
+    /// Draws screen column `x` of `sprite` into `accum` (the column, top row first: row `y`
+    /// is `accum[y * stride]`), whose opaque rows are the set bits of `opaque` (kept up to
+    /// date here); returns the rows `[first, end)` it may have composited into, if any.
     #[inline(always)]
     pub fn draw<S: Shader<Column = C>>(
         &mut self,
@@ -172,10 +172,11 @@ impl<C: Default> ColumnDrawer<C> {
         sprite: &DrawSprite,
         shader: &S,
         x: u32,
-        accum: &mut [[f32; 4]],
+        (accum, stride): (&mut [[f32; 4]], usize),
         opaque: &mut [u64],
     ) -> Option<(usize, usize)> {
-        let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, accum.len(), self.spans)?;
+        let h = accum.len().div_ceil(stride);
+        let map = ColumnMap::new(proj, &sprite.billboard, sprite.view, x, h, self.spans)?;
         let view = sprite.view;
         let (mut first, mut end) = (map.first, map.end);
         if self.occlusion {
@@ -194,9 +195,10 @@ impl<C: Default> ColumnDrawer<C> {
         let (r_top, r_bottom) = (map.texel_row_at(first - map.first), map.texel_row_at(end - 1 - map.first));
         let touched = (r_bottom..=r_top).step_by(16).fold(0, |acc, r| acc | column[r]);
         std::hint::black_box(touched);
-        // In four phases, each a simple loop: the pixels to shade (not yet opaque, texel
-        // covered; by each pixel's alpha, which measured faster than walking the bits),
-        // their shading (vectorised by the shader), their encoding, their compositing.
+        // In four phases, each a simple loop: the pixels to shade (not yet opaque, by the
+        // runs of clear bits, which reads no pixel: in a row-major strip each pixel of a
+        // column is on a cache line of its own; texel covered), their shading (vectorised by
+        // the shader), their encoding, their compositing.
         let n = end - first;
         let (at, rows, texels) = (&mut self.at, &mut self.rows, &mut self.texels);
         // Sized for every row, filled up to `m` (no growth checks in the loop).
@@ -207,9 +209,9 @@ impl<C: Default> ColumnDrawer<C> {
         // Plain loops, not a closure: they must inline into a dispatched clone (`frame`).
         let decode = self.decode;
         if self.occlusion {
-            for (k, px) in accum[first..end].iter().enumerate() {
-                if px[3] < OPAQUE {
-                    gather_row(&map, column, decode, first + k, (at, rows, texels), &mut m);
+            for (a, b) in rowbits::clear_runs(opaque, first, end) {
+                for y in a..b {
+                    gather_row(&map, column, decode, y, (at, rows, texels), &mut m);
                 }
             }
         } else {
@@ -232,7 +234,7 @@ impl<C: Default> ColumnDrawer<C> {
         // Encoded in one flat loop, which vectorises; composited on the encoded values.
         encode_run(self.rgb.as_flattened_mut());
         for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
-            let px = &mut accum[y as usize];
+            let px = &mut accum[y as usize * stride];
             let w = (1.0 - px[3]) * texel[3];
             px[0] += w * rgb[0];
             px[1] += w * rgb[1];
