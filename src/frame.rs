@@ -908,9 +908,17 @@ fn copy_strips(packed: &[Vec<[u8; 4]>], data: &mut [u8], w: usize) -> u64 {
             let t = Instant::now();
             for (k, row) in rows.chunks_exact_mut(row_bytes).enumerate() {
                 let y = band * COPY_ROWS + k;
-                for (seg, strip) in row.chunks_mut(STRIP * 4).zip(packed) {
-                    let n = seg.len() / 4;
-                    seg.copy_from_slice(strip[y * n..(y + 1) * n].as_flattened());
+                // Whole strips as fixed-size copies (a few vector moves, where a slice copy
+                // called `memmove` for every 64 bytes), then the last, narrower one.
+                let (whole, rest) = row.as_chunks_mut::<{ STRIP * 4 }>();
+                for (seg, strip) in whole.iter_mut().zip(packed) {
+                    let src: &[u8; STRIP * 4] =
+                        strip[y * STRIP..][..STRIP].as_flattened().try_into().expect("16 pixels");
+                    *seg = *src;
+                }
+                if let Some(strip) = packed.get(whole.len()).filter(|_| !rest.is_empty()) {
+                    let n = rest.len() / 4;
+                    rest.copy_from_slice(strip[y * n..(y + 1) * n].as_flattened());
                 }
             }
             t.elapsed().as_nanos() as u64

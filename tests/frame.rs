@@ -250,7 +250,8 @@ fn column_kernel_matches_tiny_skia_source_over() {
 fn column_kernel_matches_tiny_skia_on_a_dense_scene() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
     let s = spritewalk::scene::load(&p).unwrap();
-    check_against_tiny_skia("bench-1000", &s, &Camera::from_start(&s.camera), 320, 180);
+    // 330 columns: the last strip is 10 wide, narrower than the others.
+    check_against_tiny_skia("bench-1000", &s, &Camera::from_start(&s.camera), 330, 180);
 }
 
 #[test]
