@@ -233,15 +233,25 @@ impl<C: Default> ColumnDrawer<C> {
         }
         // Encoded in one flat loop, which vectorises; composited on the encoded values.
         encode_run(self.rgb.as_flattened_mut());
+        // The opaque bits of the current word gather in a register (the rows only go down
+        // the column), stored once a word: setting them in memory pixel by pixel chained
+        // every pixel's store to the next one's load of the same word.
+        let (mut word, mut bits) = (first / 64, 0u64);
         for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
-            let px = &mut accum[y as usize * stride];
+            let y = y as usize;
+            let px = &mut accum[y * stride];
             let w = (1.0 - px[3]) * texel[3];
             px[0] += w * rgb[0];
             px[1] += w * rgb[1];
             px[2] += w * rgb[2];
             px[3] += w;
-            rowbits::set_if(opaque, y as usize, px[3] >= OPAQUE);
+            if y / 64 != word {
+                opaque[word] |= bits;
+                (word, bits) = (y / 64, 0);
+            }
+            bits |= ((px[3] >= OPAQUE) as u64) << (y % 64);
         }
+        opaque[word] |= bits;
         Some((first, end))
     }
 }
