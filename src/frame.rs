@@ -498,8 +498,10 @@ impl Renderer {
     ) -> (Vec<DrawSprite<'a>>, Vec<SpriteShader<'a>>) {
         // Whether the shaders' runs take the AVX2 clone: once a frame, not once a sprite.
         let (cull_lights, avx2) = (self.options.light_cull, self.options.avx2 && crate::simd::avx2_available());
+        // In parallel: about 0.2 µs a sprite, which one thread made a serial 0.2 ms of a
+        // bench-1000 frame.
         let shaders = sprites
-            .iter()
+            .par_iter()
             .zip(views)
             .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, (cull_lights, avx2)))
             .collect();
