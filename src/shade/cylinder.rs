@@ -168,32 +168,46 @@ crate::avx2_dispatch! {
 
 impl CylinderShader<'_> {
     /// `pixel` over a run, in chunks of plain arrays (the same operations in the same order,
-    /// so the same values): one loop per light over the chunk's pixels, which vectorises.
+    /// so the same values): one loop per light over the chunk's pixels, which vectorises. The
+    /// loops go over whole blocks of `LANES` pixels (the last block padded with harmless
+    /// values, never written out): a loop over exactly the run's pixels ended in a scalar tail
+    /// of up to seven pixels, which a column's short runs paid again and again.
     #[inline(always)]
     fn run(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+        const LANES: usize = 8;
         const CHUNK: usize = 64;
+        const BLOCKS: usize = CHUNK / LANES;
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            let n = rows.len();
-            let (mut t, mut m, mut inv) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
-            for j in 0..n {
-                let tj =
-                    if col.inv_res == 0.0 { 0.5 } else { ((rows[j] as f32 - col.y1) * col.inv_res).clamp(0.0, 1.0) };
-                t[j] = tj;
-                m[j] = 2.0 * tj - 1.0;
-                inv[j] = 1.0 / (1.0 + m[j] * m[j]).sqrt();
+            let blocks = rows.len().div_ceil(LANES);
+            let mut r = [[0.0f32; LANES]; BLOCKS];
+            for (r, &row) in r.as_flattened_mut().iter_mut().zip(rows) {
+                *r = row as f32;
             }
-            let mut lit = [[0.0f32; CHUNK]; 3];
-            for &([au, bu, al, bl], color) in &col.lights {
-                for j in 0..n {
-                    let d = ((t[j] * (au + m[j] * bu) + (1.0 - t[j]) * (al + m[j] * bl)) * inv[j]).max(0.0);
-                    lit[0][j] += color.x * d;
-                    lit[1][j] += color.y * d;
-                    lit[2][j] += color.z * d;
+            let (mut t, mut m, mut inv) =
+                ([[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS]);
+            for b in 0..blocks {
+                for j in 0..LANES {
+                    let tj = if col.inv_res == 0.0 { 0.5 } else { ((r[b][j] - col.y1) * col.inv_res).clamp(0.0, 1.0) };
+                    t[b][j] = tj;
+                    m[b][j] = 2.0 * tj - 1.0;
+                    inv[b][j] = 1.0 / (1.0 + m[b][j] * m[b][j]).sqrt();
                 }
             }
-            for j in 0..n {
-                let a = texels[j];
-                out[j] = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
+            let mut lit = [[[0.0f32; LANES]; BLOCKS]; 3];
+            for &([au, bu, al, bl], color) in &col.lights {
+                for b in 0..blocks {
+                    for j in 0..LANES {
+                        let (t, m) = (t[b][j], m[b][j]);
+                        let d = ((t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv[b][j]).max(0.0);
+                        lit[0][b][j] += color.x * d;
+                        lit[1][b][j] += color.y * d;
+                        lit[2][b][j] += color.z * d;
+                    }
+                }
+            }
+            let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
+            for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
+                *o = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
             }
         }
     }
