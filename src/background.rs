@@ -259,10 +259,10 @@ impl<'a> Background<'a> {
     }
 
     /// Composites the background under a strip of columns starting at `x0`, stored
-    /// row-major (`h` rows of the strip's width), whose opaque pixels are the set bits of `opaque`
-    /// (`words` per column). Ground rows are the outer loop so that neighbouring pixels of a
-    /// row, which sample neighbouring texels, are done together (the ground texture is larger
-    /// than the cache; walking it down a column misses on every row).
+    /// row-major (`h` rows of the strip's width), whose opaque pixels are the set bits of
+    /// `opaque` (`words` per column). Ground rows are the outer loop so that neighbouring
+    /// pixels of a row, which sample neighbouring texels, are done together (the ground
+    /// texture is larger than the cache; walking it down a column misses on every row).
     #[inline(always)]
     pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]], opaque: &[u64], words: usize) {
         let n = strip.len() / h.max(1);

@@ -3,9 +3,10 @@
 //! scene + camera → cull (`cull`) → in depth-ordered batches: hidden sprites skipped and view
 //! selection and morph (`morph`) for the rest, their solid runs recorded (`occlusion`) →
 //! shading set-up (`shade`, maps cached per sprite) → strip by strip: sprites composited front
-//! to back (`raster`), background under them (`background`), packed into the tiny-skia
-//! pixmap. Strips are owned by one task each and sprites are ordered by (depth, id), so any
-//! thread count gives the same bytes; no float is reduced across threads.
+//! to back (`raster`), background under them (`background`), packed into bytes, then copied
+//! into the tiny-skia pixmap by bands of rows. Strips are owned by one task each and sprites
+//! are ordered by (depth, id), so any thread count gives the same bytes; no float is reduced
+//! across threads.
 
 use crate::asset::View;
 use crate::background::Background;
@@ -770,8 +771,9 @@ struct StripPass<'a> {
 
 impl StripPass<'_> {
     /// The whole pass of the strip from column `x0` (its sprites `order`, front to back):
-    /// cleared, drawn, filled with the background and packed into its `rows` of the pixmap,
-    /// the last three in their AVX2 clones when `avx2`; returns the nanoseconds of each stage.
+    /// cleared, drawn, filled with the background and packed into its bytes `out` (row-major,
+    /// which `copy_strips` then copies into the pixmap), the last three in their AVX2 clones
+    /// when `avx2`; returns the nanoseconds of each stage.
     fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, out: &mut Vec<[u8; 4]>) -> [u64; 4] {
         let (w, h) = (self.proj.width as usize, self.proj.height as usize);
         let t0 = Instant::now();

@@ -1,10 +1,10 @@
 //! Composite stage: draws prepared sprites into a strip of columns, front to back.
 //!
 //! Input: one screen column of a strip's buffer (top row first, its pixels a stride apart,
-//! premultiplied sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output: the sprite's
-//! texels composited *under* what is already there (front to back), skipping transparent runs
-//! through the per-column spans and, optionally, pixels that are already opaque (found 64
-//! rows at a time from the column's opaque bits, `rowbits`).
+//! premultiplied sRGB-encoded RGBA in f32), a sprite's billboard, view and shader. Output:
+//! the sprite's texels composited *under* what is already there (front to back), skipping
+//! transparent runs through the per-column spans and, optionally, pixels that are already
+//! opaque (found 64 rows at a time from the column's opaque bits, `rowbits`).
 
 use crate::asset::{Span, View};
 use crate::background::OPAQUE;
