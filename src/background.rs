@@ -409,13 +409,18 @@ impl PanoColumn {
         // v is linear in the row, so the ends bound the rows sampled.
         let (a, b) = (self.y(pano, 0) as usize, self.y(pano, rows - 1) as usize);
         let (lo, hi) = (a.min(b), a.max(b) + 1);
-        let t = &pano.texels;
+        // The two texel columns' rows lo..=hi (the last clamped to the image) as slices, so
+        // that the loop is a plain zip over them (an inclusive range's iterator compiled to a
+        // loop that did not vectorise).
+        let (c0, c1) = (&pano.texels[self.c0 * h..][..h], &pano.texels[self.c1 * h..][..h]);
+        let end = hi.min(h - 1) + 1;
         out.clear();
-        out.extend((lo..=hi).map(|y| {
-            let y = y.min(h - 1);
-            let (a, b) = (t[self.c0 * h + y], t[self.c1 * h + y]);
+        out.extend(c0[lo..end].iter().zip(&c1[lo..end]).map(|(a, b)| {
             Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu))
         }));
+        // Rows past the image's last repeat it (`y.min(h − 1)`).
+        let last = *out.last().expect("lo ≤ h − 1: at least one row");
+        out.resize(hi + 1 - lo, last);
         Some(lo)
     }
 
