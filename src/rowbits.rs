@@ -31,12 +31,6 @@ pub fn set_rows(bits: &mut [u64], first: usize, end: usize) {
     }
 }
 
-/// Sets the bit of row `row` when `on`, without a branch.
-#[inline]
-pub fn set_if(bits: &mut [u64], row: usize, on: bool) {
-    bits[row / 64] |= (on as u64) << (row % 64);
-}
-
 /// Whether bits `first..end` are all set (an empty range is).
 pub fn all_set(bits: &[u64], first: usize, end: usize) -> bool {
     first >= end || words(first, end).all(|(w, mask)| bits[w] & mask == mask)
@@ -108,7 +102,7 @@ mod tests {
             let mut bits = vec![0u64; n.div_ceil(64)];
             let mut rows = set.clone();
             for (r, &on) in set.iter().enumerate() {
-                set_if(&mut bits, r, on);
+                bits[r / 64] |= (on as u64) << (r % 64);
             }
             for &(x, y) in &runs {
                 let (x, y) = (x.min(n), y.min(n));
