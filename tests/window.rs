@@ -98,6 +98,19 @@ impl Drop for Running {
 }
 
 impl Running {
+    /// The process's output if it has already ended.
+    fn ended(&mut self) -> Option<Output> {
+        self.0.as_mut()?.try_wait().unwrap()?;
+        Some(self.0.take().unwrap().wait_with_output().unwrap())
+    }
+
+    /// Kills the process; what it wrote to stderr.
+    fn stop(mut self) -> String {
+        let mut child = self.0.take().unwrap();
+        let _ = child.kill();
+        String::from_utf8_lossy(&child.wait_with_output().unwrap().stderr).into_owned()
+    }
+
     /// Waits at most `timeout` for the process; its output, or a panic on timeout.
     fn wait(mut self, timeout: Duration) -> Output {
         let t = Instant::now();
@@ -278,15 +291,30 @@ fn resizing_to_1x1_and_4k_unmapping_and_quitting_with_esc() {
     let x = Xvfb::start();
     let dir = temp_dir("resize");
     let scene = write_scene(&dir);
-    let child = spawn_walk(&x.display, &[scene.to_str().unwrap(), "--size", "320x180"]);
+    let args = [scene.to_str().unwrap(), "--size", "320x180"];
+    let mut child = spawn_walk(&x.display, &args);
     let d = x.display.as_str();
     let t = Instant::now();
+    let mut starts = 1;
     let id = loop {
         let found = xdotool(d, &["search", "--name", "spritewalk"]);
         if let Some(id) = found.lines().next() {
             break id.trim().to_string();
         }
-        assert!(t.elapsed() < Duration::from_secs(60), "the window did not appear");
+        // A walk that ended before its window appeared (a display not yet taking clients, on
+        // a machine where Xvfb has just been installed) is started again, twice at most; then
+        // its error is the failure.
+        if let Some(out) = child.ended() {
+            let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+            assert!(starts < 3, "the walk ended before its window appeared: {} {stderr}", out.status);
+            eprintln!("the walk ended before its window appeared ({}); starting it again: {stderr}", out.status);
+            std::thread::sleep(Duration::from_secs(1));
+            child = spawn_walk(&x.display, &args);
+            starts += 1;
+        }
+        if t.elapsed() > Duration::from_secs(120) {
+            panic!("the window did not appear within 120 s; the walk's stderr: {}", child.stop());
+        }
         std::thread::sleep(Duration::from_millis(100));
     };
     let pause = |ms| std::thread::sleep(Duration::from_millis(ms));
