@@ -751,6 +751,7 @@ struct StripBuffer {
 
 impl StripBuffer {
     /// Clears the buffer to `n` transparent columns of `h` rows.
+    #[inline(always)]
     fn reset(&mut self, n: usize, h: usize) {
         self.pixels.clear();
         self.pixels.resize(n * h, [0.0; 4]);
@@ -772,12 +773,12 @@ struct StripPass<'a> {
 impl StripPass<'_> {
     /// The whole pass of the strip from column `x0` (its sprites `order`, front to back):
     /// cleared, drawn, filled with the background and packed into its bytes `out` (row-major,
-    /// which `copy_strips` then copies into the pixmap), the last three in their AVX2 clones
-    /// when `avx2`; returns the nanoseconds of each stage.
+    /// which `copy_strips` then copies into the pixmap), each in its AVX2 clone when `avx2`;
+    /// returns the nanoseconds of each stage.
     fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, out: &mut Vec<[u8; 4]>) -> [u64; 4] {
         let (w, h) = (self.proj.width as usize, self.proj.height as usize);
         let t0 = Instant::now();
-        buf.reset(STRIP.min(w - x0 as usize), h);
+        reset_dispatched(avx2, buf, STRIP.min(w - x0 as usize), h);
         let t1 = Instant::now();
         draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, buf, self.opts);
         let t2 = Instant::now();
@@ -801,6 +802,11 @@ crate::avx2_dispatch! {
         strip: &mut StripBuffer,
         opts: &RenderOptions,
     ) = draw_strip;
+}
+
+crate::avx2_dispatch! {
+    /// `StripBuffer::reset`, in the AVX2 clone when asked (its clearing in 32-byte stores).
+    fn reset_dispatched(buf: &mut StripBuffer, n: usize, h: usize) = StripBuffer::reset;
 }
 
 crate::avx2_dispatch! {
