@@ -121,7 +121,7 @@ pub struct StageTimes {
     /// The strip pass as a whole (wall).
     pub strips: u64,
     /// Clearing the strips' buffers, drawing their sprites, the background, the packing into
-    /// the pixmap (CPU, summed over strips).
+    /// bytes and their copy into the pixmap (CPU, summed over strips and the copy's bands).
     pub clear: u64,
     pub sprites: u64,
     pub background: u64,
@@ -315,7 +315,8 @@ impl Renderer {
     /// record) are dropped, the others' views are chosen or morphed in parallel, and their
     /// solid runs go into the record. Then the frame, strip by strip, each strip owned by one
     /// task with a buffer of its own: its sprites front to back, the background under them,
-    /// the packing into the pixmap — all while the strip is in the cache.
+    /// the packing into bytes — all while the strip is in the cache — and last the copy of
+    /// every strip's bytes into the pixmap.
     pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
         let proj = camera.projection(out.width(), out.height());
         let (w, h) = (proj.width as usize, proj.height as usize);
@@ -358,6 +359,7 @@ impl Renderer {
         }
         let hidden = visible.len() - kept.len();
         let t2 = Instant::now();
+        // Taken out for the pass: the strips' shaders borrow the rest of `self`.
         let mut packed = std::mem::take(&mut self.packed);
         let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, &mut packed);
         self.packed = packed;
