@@ -84,6 +84,18 @@ impl ColumnMap {
         (floor_index(self.r0 - k as u32 as f32 * self.dr, self.hi as f32) as usize).max(self.lo)
     }
 
+    /// `texel_row_at(k0 + i)` for each `i` of `out`, in one plain loop that vectorises (the
+    /// same operations a lane; k through i32, whose conversion is one vector instruction and
+    /// gives the same float as u32's for any row).
+    #[inline(always)]
+    pub fn texel_rows(&self, k0: usize, out: &mut [u32]) {
+        let (r0, dr, hi, lo) = (self.r0, self.dr, self.hi as f32, self.lo as u32);
+        let k0 = k0 as i32;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = floor_index(r0 - (k0 + i as i32) as f32 * dr, hi).max(lo);
+        }
+    }
+
     /// The rows `[a, b)` of `[first, end)` whose texel rows lie in `lo..=hi` (a run: the
     /// texel row only falls down the column), found by bisection.
     pub fn rows_sampling(&self, lo: usize, hi: usize) -> (usize, usize) {
@@ -95,23 +107,26 @@ impl ColumnMap {
     }
 }
 
-/// Row `y` of a column to shade, if its texel is covered: appended at `m` to the drawer's
-/// screen rows, texel rows and texels.
+/// The rows `ys` of a column to shade whose texels are covered (texel row of row `y`:
+/// `texrows[y - first]`), appended from `m` to the drawer's screen rows, texel rows and
+/// texels; returns the new `m`.
 #[inline(always)]
-fn gather_row(
-    map: &ColumnMap,
+fn gather_rows(
+    ys: std::ops::Range<usize>,
+    (texrows, first): (&[u32], usize),
     column: &[u32],
     decode: &[f32; 256],
-    y: usize,
     (at, rows, texels): (&mut [u32], &mut [u32], &mut [[f32; 4]]),
-    m: &mut usize,
-) {
-    let r = map.texel_row_at(y - map.first);
-    let packed = column[r];
-    if packed >> 24 != 0 {
-        (at[*m], rows[*m], texels[*m]) = (y as u32, r as u32, unpack_texel(decode, packed));
-        *m += 1;
+    mut m: usize,
+) -> usize {
+    for (y, &r) in ys.clone().zip(&texrows[ys.start - first..ys.end - first]) {
+        let packed = column[r as usize];
+        if packed >> 24 != 0 {
+            (at[m], rows[m], texels[m]) = (y as u32, r, unpack_texel(decode, packed));
+            m += 1;
+        }
     }
+    m
 }
 
 /// The first `k` in `0..n` for which `pred` is false (`pred` true then false).
@@ -144,6 +159,8 @@ pub struct ColumnDrawer<C> {
     rows: Vec<u32>,
     texels: Vec<[f32; 4]>,
     rgb: Vec<[f32; 3]>,
+    /// The texel row of every row of the column's range (`ColumnMap::texel_rows`).
+    texrows: Vec<u32>,
 }
 
 impl<C: Default> ColumnDrawer<C> {
@@ -159,6 +176,7 @@ impl<C: Default> ColumnDrawer<C> {
             rows: Vec::new(),
             texels: Vec::new(),
             rgb: Vec::new(),
+            texrows: Vec::new(),
         }
     }
 
@@ -205,19 +223,20 @@ impl<C: Default> ColumnDrawer<C> {
         at.resize(n, 0);
         rows.resize(n, 0);
         texels.resize(n, [0.0; 4]);
-        let mut m = 0;
+        // The texel rows first, for the whole range at once (vectorised), so that the gather
+        // below is only loads, a test and stores.
+        self.texrows.resize(n, 0);
+        map.texel_rows(first - map.first, &mut self.texrows);
+        let texrows = (&self.texrows[..], first);
         // Plain loops, not a closure: they must inline into a dispatched clone (`frame`).
         let decode = self.decode;
+        let mut m = 0;
         if self.occlusion {
             for (a, b) in rowbits::clear_runs(opaque, first, end) {
-                for y in a..b {
-                    gather_row(&map, column, decode, y, (at, rows, texels), &mut m);
-                }
+                m = gather_rows(a..b, texrows, column, decode, (at, rows, texels), m);
             }
         } else {
-            for y in first..end {
-                gather_row(&map, column, decode, y, (at, rows, texels), &mut m);
-            }
+            m = gather_rows(first..end, texrows, column, decode, (at, rows, texels), m);
         }
         let (at, texels) = (&at[..m], &texels[..m]);
         self.rgb.resize(m, [0.0; 3]);
@@ -253,5 +272,27 @@ impl<C: Default> ColumnDrawer<C> {
         }
         opaque[word] |= bits;
         Some((first, end))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The vectorised texel rows are `texel_row_at`'s, row for row, for maps that magnify,
+    /// minify, start below the span or run past it.
+    #[test]
+    fn texel_rows_are_texel_row_at() {
+        let maps = [(511.7, 0.37, 0, 511), (300.2, 2.9, 40, 260), (12.0, 0.01, 3, 9), (1e4, 1.3, 0, 7000)];
+        for (r0, dr, lo, hi) in maps {
+            let map = ColumnMap { c: 0, first: 10, end: 700, r0, dr, lo, hi };
+            for k0 in [0, 1, 7, 333] {
+                let mut out = vec![0; 690 - k0];
+                map.texel_rows(k0, &mut out);
+                for (i, &r) in out.iter().enumerate() {
+                    assert_eq!(r as usize, map.texel_row_at(k0 + i), "r0 {r0} dr {dr} k {}", k0 + i);
+                }
+            }
+        }
     }
 }
