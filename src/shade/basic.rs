@@ -129,11 +129,10 @@ impl NormalMapShader<'_> {
     /// then one loop per light over the chunk (`ShadeLight::vector_at` and the clamp, written
     /// out lane by lane: the same operations in the same order, so the same values), which
     /// vectorises. Texels whose normals spread (`filtered_lambert`), rare, are shaded by
-    /// `pixel` itself.
+    /// `pixel` itself. The loops go over whole blocks of `LANES` texels, the last padded with
+    /// zeros that are never written out (as the cylinder's run does).
     #[inline(always)]
     fn run(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
-        const CHUNK: usize = 64;
-        let (s, c) = col.sin_cos;
         // Touch each cache line of the rows' normals and depths first: independent loads that
         // the core overlaps (the loop below would meet each miss on its own).
         if let (Some(&first), Some(&last)) = (rows.first(), rows.last()) {
@@ -144,49 +143,131 @@ impl NormalMapShader<'_> {
             std::hint::black_box((normals, depths));
         }
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            let len = rows.len();
-            let mut n = [[0.0f32; CHUNK]; 3];
-            let mut p = [[0.0f32; CHUNK]; 3];
-            let mut spread = [false; CHUNK];
-            let mut bounds = ChunkBounds::EMPTY;
-            for (j, &r) in rows.iter().enumerate() {
-                let r = r as usize;
-                let i = self.view.idx(col.c, r);
-                let nj = rotate_yaw(Vec3::from_array(self.normals[i]), s, c);
-                let h = (r as f32 + 0.5) / self.view.height as f32 * self.height;
-                let pj = col.base + Vec3::Y * h - self.facing.n * (self.depths[i] * self.scale);
-                spread[j] = 1.0 - nj.length_squared() - QUANTISED_SPREAD > 0.0;
-                if !spread[j] {
-                    bounds.add(nj, pj);
-                }
-                for k in 0..3 {
-                    (n[k][j], p[k][j]) = (nj[k], pj[k]);
-                }
-            }
-            let mut lit = [[0.0f32; CHUNK]; 3];
-            for l in self.lights.iter().filter(|l| !(self.cull_lights && bounds.dark(l))) {
-                let (q, e, inv_sq) = (l.position, l.intensity, l.inverse_square);
-                for j in 0..len {
-                    let (dx, dy, dz) = (q.x - p[0][j], q.y - p[1][j], q.z - p[2][j]);
-                    let len2 = dx * dx + dy * dy + dz * dz;
-                    let e = if inv_sq { (e / len2).min(super::support::MAX_LIGHT_LENGTH) } else { e };
-                    let k = e / len2.sqrt();
-                    let keep = len2 > 0.0 && len2.is_finite();
-                    let (lx, ly, lz) = if keep { (dx * k, dy * k, dz * k) } else { (0.0, 0.0, 0.0) };
-                    let d = (n[0][j] * lx + n[1][j] * ly + n[2][j] * lz).max(0.0);
-                    lit[0][j] += l.color.x * d;
-                    lit[1][j] += l.color.y * d;
-                    lit[2][j] += l.color.z * d;
-                }
-            }
-            for j in 0..len {
-                let a = texels[j];
-                out[j] = if spread[j] {
-                    self.pixel(col, rows[j] as usize, a)
+            let blocks = rows.len().div_ceil(LANES);
+            let chunk = self.chunk(col, rows, blocks);
+            let mut lit = [[[0.0f32; LANES]; BLOCKS]; 3];
+            for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
+                if l.inverse_square {
+                    add_light::<true>(l, &chunk, blocks, &mut lit);
                 } else {
-                    std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]))
-                };
+                    add_light::<false>(l, &chunk, blocks, &mut lit);
+                }
             }
+            let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
+            for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
+                *o = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
+            }
+            for (j, o) in out.iter_mut().enumerate().filter(|&(j, _)| chunk.spread[j / LANES][j % LANES]) {
+                *o = self.pixel(col, rows[j] as usize, texels[j]);
+            }
+        }
+    }
+
+    /// The world normals and points of a chunk's texels (`rows`, in `blocks` blocks), which of
+    /// them spread, and the box of those that do not: `pixel`'s operations, lane by lane.
+    #[inline(always)]
+    fn chunk(&self, col: &NormalMapColumn, rows: &[u32], blocks: usize) -> Chunk {
+        let (s, c) = col.sin_cos;
+        let mut raw = [[[0.0f32; LANES]; BLOCKS]; 4];
+        let mut row = [[0.0f32; LANES]; BLOCKS];
+        for (j, &r) in rows.iter().enumerate() {
+            let i = self.view.idx(col.c, r as usize);
+            let (b, j) = (j / LANES, j % LANES);
+            let n = self.normals[i];
+            (raw[0][b][j], raw[1][b][j], raw[2][b][j], raw[3][b][j]) = (n[0], n[1], n[2], self.depths[i]);
+            row[b][j] = r as f32;
+        }
+        let mut ch = Chunk { n: [[[0.0; LANES]; BLOCKS]; 3], p: [[[0.0; LANES]; BLOCKS]; 3], ..Chunk::EMPTY };
+        let (base, fnrm, height, vh, scale) =
+            (col.base, self.facing.n, self.height, self.view.height as f32, self.scale);
+        let mut inside = [[false; LANES]; BLOCKS];
+        for b in 0..blocks {
+            for j in 0..LANES {
+                let (x, y, z) = (raw[0][b][j], raw[1][b][j], raw[2][b][j]);
+                // rotate_yaw
+                let n = [x * c + z * s, y, -x * s + z * c];
+                let h = (row[b][j] + 0.5) / vh * height;
+                let d = raw[3][b][j] * scale;
+                // base + Y·h − n_facing·d, as glam computes it
+                let p = [base.x + 0.0 * h - fnrm.x * d, base.y + 1.0 * h - fnrm.y * d, base.z + 0.0 * h - fnrm.z * d];
+                for k in 0..3 {
+                    (ch.n[k][b][j], ch.p[k][b][j]) = (n[k], p[k]);
+                }
+                let spread = 1.0 - (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) - QUANTISED_SPREAD > 0.0;
+                let real = b * LANES + j < rows.len();
+                (ch.spread[b][j], inside[b][j]) = (spread && real, !spread && real);
+            }
+        }
+        // The box, lane by lane over the blocks, then across the lanes (min and max are
+        // exact: any order gives the same box).
+        let mut lo = [[f32::INFINITY; LANES]; 6];
+        let mut hi = [[f32::NEG_INFINITY; LANES]; 6];
+        for k in 0..6 {
+            let v = if k < 3 { &ch.n[k] } else { &ch.p[k - 3] };
+            for b in 0..blocks {
+                for j in 0..LANES {
+                    let x = v[b][j];
+                    lo[k][j] = lo[k][j].min(if inside[b][j] { x } else { f32::INFINITY });
+                    hi[k][j] = hi[k][j].max(if inside[b][j] { x } else { f32::NEG_INFINITY });
+                }
+            }
+        }
+        let min = |v: &[f32; LANES]| v.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+        let max = |v: &[f32; LANES]| v.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        let v3 = |f: &dyn Fn(usize) -> f32| Vec3::new(f(0), f(1), f(2));
+        ch.bounds = ChunkBounds {
+            lo: v3(&|k| min(&lo[k])),
+            hi: v3(&|k| max(&hi[k])),
+            p_lo: v3(&|k| min(&lo[k + 3])),
+            p_hi: v3(&|k| max(&hi[k + 3])),
+        };
+        ch
+    }
+}
+
+/// Texels a shading chunk holds, and the lanes of its blocks.
+const CHUNK: usize = 64;
+const LANES: usize = 8;
+const BLOCKS: usize = CHUNK / LANES;
+
+/// A chunk of a run, as `NormalMapShader::chunk` makes it.
+struct Chunk {
+    /// World normal and point of each texel, by component.
+    n: [[[f32; LANES]; BLOCKS]; 3],
+    p: [[[f32; LANES]; BLOCKS]; 3],
+    /// The texels that `pixel` shades (their normals spread).
+    spread: [[bool; LANES]; BLOCKS],
+    bounds: ChunkBounds,
+}
+
+impl Chunk {
+    const EMPTY: Chunk = Chunk {
+        n: [[[0.0; LANES]; BLOCKS]; 3],
+        p: [[[0.0; LANES]; BLOCKS]; 3],
+        spread: [[false; LANES]; BLOCKS],
+        bounds: ChunkBounds::EMPTY,
+    };
+}
+
+/// Adds light `l`'s term (`ShadeLight::vector_at`, then the clamped Lambert term: the same
+/// operations) for the first `blocks` blocks of `chunk` to `lit`; `INV_SQ` is the light's
+/// `inverse_square`, a constant so that the block's lanes are one straight-line computation.
+#[inline(always)]
+fn add_light<const INV_SQ: bool>(l: &ShadeLight, chunk: &Chunk, blocks: usize, lit: &mut [[[f32; LANES]; BLOCKS]; 3]) {
+    let (q, e0, color) = (l.position, l.intensity, l.color);
+    let (n, p) = (&chunk.n, &chunk.p);
+    for b in 0..blocks {
+        for j in 0..LANES {
+            let (dx, dy, dz) = (q.x - p[0][b][j], q.y - p[1][b][j], q.z - p[2][b][j]);
+            let len2 = dx * dx + dy * dy + dz * dz;
+            let e = if INV_SQ { (e0 / len2).min(super::support::MAX_LIGHT_LENGTH) } else { e0 };
+            let k = e / len2.sqrt();
+            let keep = len2 > 0.0 && len2.is_finite();
+            let (lx, ly, lz) = if keep { (dx * k, dy * k, dz * k) } else { (0.0, 0.0, 0.0) };
+            let d = (n[0][b][j] * lx + n[1][b][j] * ly + n[2][b][j] * lz).max(0.0);
+            lit[0][b][j] += color.x * d;
+            lit[1][b][j] += color.y * d;
+            lit[2][b][j] += color.z * d;
         }
     }
 }
@@ -205,7 +286,8 @@ impl ChunkBounds {
     const EMPTY: ChunkBounds =
         ChunkBounds { lo: Vec3::INFINITY, hi: Vec3::NEG_INFINITY, p_lo: Vec3::INFINITY, p_hi: Vec3::NEG_INFINITY };
 
-    #[inline]
+    /// Adds a texel to the box (the tests' way to build one; `chunk` builds it lane by lane).
+    #[cfg(test)]
     fn add(&mut self, n: Vec3, p: Vec3) {
         (self.lo, self.hi) = (self.lo.min(n), self.hi.max(n));
         (self.p_lo, self.p_hi) = (self.p_lo.min(p), self.p_hi.max(p));
@@ -486,6 +568,22 @@ mod tests {
                 for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
                     let want = sh.pixel(&col, r as usize, *t);
                     assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");
+                }
+                // A whole chunk and a partial one (padded): the box is that of their texels
+                // that do not spread, and no padded lane spreads.
+                for part in [&rows[..64], &rows[64..]] {
+                    let chunk = sh.chunk(&col, part, part.len().div_ceil(LANES));
+                    let mut want = ChunkBounds::EMPTY;
+                    for j in 0..CHUNK {
+                        let (b, k) = (j / LANES, j % LANES);
+                        assert!(j < part.len() || !chunk.spread[b][k]);
+                        if j < part.len() && !chunk.spread[b][k] {
+                            let at = |v: &[[[f32; LANES]; BLOCKS]; 3]| Vec3::new(v[0][b][k], v[1][b][k], v[2][b][k]);
+                            want.add(at(&chunk.n), at(&chunk.p));
+                        }
+                    }
+                    let b = &chunk.bounds;
+                    assert_eq!((b.lo, b.hi, b.p_lo, b.p_hi), (want.lo, want.hi, want.p_lo, want.p_hi), "c={c}");
                 }
             }
         }
