@@ -157,6 +157,11 @@ impl NormalMapShader<'_> {
             for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
                 *o = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
             }
+            // Most chunks have none (an OR over the flags, which vectorises, rather than a test
+            // a texel).
+            if !chunk.spread.as_flattened().iter().fold(false, |a, &s| a | s) {
+                continue;
+            }
             for (j, o) in out.iter_mut().enumerate().filter(|&(j, _)| chunk.spread[j / LANES][j % LANES]) {
                 *o = self.pixel(col, rows[j] as usize, texels[j]);
             }
