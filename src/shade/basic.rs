@@ -182,7 +182,7 @@ impl NormalMapShader<'_> {
             (raw[0][b][j], raw[1][b][j], raw[2][b][j], raw[3][b][j]) = (n[0], n[1], n[2], self.depths[i]);
             row[b][j] = r as f32;
         }
-        let mut ch = Chunk { n: [[[0.0; LANES]; BLOCKS]; 3], p: [[[0.0; LANES]; BLOCKS]; 3], ..Chunk::EMPTY };
+        let mut ch = Chunk::EMPTY;
         let (base, fnrm, height, vh, scale) =
             (col.base, self.facing.n, self.height, self.view.height as f32, self.scale);
         let mut inside = [[false; LANES]; BLOCKS];
