@@ -6,7 +6,7 @@
 
 use super::cylinder::Facing;
 use super::support::ShadeLight;
-use super::Shader;
+use super::{Lanes3, Shader, BLOCKS, CHUNK, LANES};
 use crate::asset::View;
 use glam::Vec3;
 
@@ -145,7 +145,7 @@ impl NormalMapShader<'_> {
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
             let blocks = rows.len().div_ceil(LANES);
             let chunk = self.chunk(col, rows, blocks);
-            let mut lit = [[[0.0f32; LANES]; BLOCKS]; 3];
+            let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
             for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
                 if l.inverse_square {
                     add_light::<true>(l, &chunk, blocks, &mut lit);
@@ -153,10 +153,7 @@ impl NormalMapShader<'_> {
                     add_light::<false>(l, &chunk, blocks, &mut lit);
                 }
             }
-            let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
-            for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
-                *o = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
-            }
+            super::finish_chunk(texels, self.ambient, &lit, out);
             // Most chunks have none (an OR over the flags, which vectorises, rather than a test
             // a texel).
             if !chunk.spread.as_flattened().iter().fold(false, |a, &s| a | s) {
@@ -230,16 +227,11 @@ impl NormalMapShader<'_> {
     }
 }
 
-/// Texels a shading chunk holds, and the lanes of its blocks.
-const CHUNK: usize = 64;
-const LANES: usize = 8;
-const BLOCKS: usize = CHUNK / LANES;
-
 /// A chunk of a run, as `NormalMapShader::chunk` makes it.
 struct Chunk {
     /// World normal and point of each texel, by component.
-    n: [[[f32; LANES]; BLOCKS]; 3],
-    p: [[[f32; LANES]; BLOCKS]; 3],
+    n: Lanes3,
+    p: Lanes3,
     /// The texels that `pixel` shades (their normals spread).
     spread: [[bool; LANES]; BLOCKS],
     bounds: ChunkBounds,
@@ -258,7 +250,7 @@ impl Chunk {
 /// operations) for the first `blocks` blocks of `chunk` to `lit`; `INV_SQ` is the light's
 /// `inverse_square`, a constant so that the block's lanes are one straight-line computation.
 #[inline(always)]
-fn add_light<const INV_SQ: bool>(l: &ShadeLight, chunk: &Chunk, blocks: usize, lit: &mut [[[f32; LANES]; BLOCKS]; 3]) {
+fn add_light<const INV_SQ: bool>(l: &ShadeLight, chunk: &Chunk, blocks: usize, lit: &mut Lanes3) {
     let (q, e0, color) = (l.position, l.intensity, l.color);
     let (n, p) = (&chunk.n, &chunk.p);
     for b in 0..blocks {
@@ -583,7 +575,7 @@ mod tests {
                         let (b, k) = (j / LANES, j % LANES);
                         assert!(j < part.len() || !chunk.spread[b][k]);
                         if j < part.len() && !chunk.spread[b][k] {
-                            let at = |v: &[[[f32; LANES]; BLOCKS]; 3]| Vec3::new(v[0][b][k], v[1][b][k], v[2][b][k]);
+                            let at = |v: &Lanes3| Vec3::new(v[0][b][k], v[1][b][k], v[2][b][k]);
                             want.add(at(&chunk.n), at(&chunk.p));
                         }
                     }

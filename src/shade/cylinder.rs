@@ -170,13 +170,10 @@ impl CylinderShader<'_> {
     /// `pixel` over a run, in chunks of plain arrays (the same operations in the same order,
     /// so the same values): one loop per light over the chunk's pixels, which vectorises. The
     /// loops go over whole blocks of `LANES` pixels (the last block padded with harmless
-    /// values, never written out): a loop over exactly the run's pixels ended in a scalar tail
-    /// of up to seven pixels, which a column's short runs paid again and again.
+    /// values, never written out; `super::CHUNK`).
     #[inline(always)]
     fn run(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
-        const LANES: usize = 8;
-        const CHUNK: usize = 64;
-        const BLOCKS: usize = CHUNK / LANES;
+        use super::{BLOCKS, CHUNK, LANES};
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
             let blocks = rows.len().div_ceil(LANES);
             let mut r = [[0.0f32; LANES]; BLOCKS];
@@ -193,7 +190,7 @@ impl CylinderShader<'_> {
                     inv[b][j] = 1.0 / (1.0 + m[b][j] * m[b][j]).sqrt();
                 }
             }
-            let mut lit = [[[0.0f32; LANES]; BLOCKS]; 3];
+            let mut lit: super::Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
             for &([au, bu, al, bl], color) in &col.lights {
                 for b in 0..blocks {
                     for j in 0..LANES {
@@ -205,10 +202,7 @@ impl CylinderShader<'_> {
                     }
                 }
             }
-            let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
-            for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
-                *o = std::array::from_fn(|k| a[k] * (self.ambient + lit[k][j]));
-            }
+            super::finish_chunk(texels, self.ambient, &lit, out);
         }
     }
 }

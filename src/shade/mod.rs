@@ -14,6 +14,27 @@ pub use basic::{FlatShader, NormalMapShader, UnshadedShader};
 pub use cylinder::{CylinderShader, Facing};
 pub use support::{ShadeLight, SupportMaps};
 
+/// The shape the shaders' vectorised runs (`Shader::pixels`) work in: chunks of `CHUNK`
+/// texels, each `BLOCKS` blocks of `LANES` (one AVX2 vector of f32), the last block padded.
+/// Whole blocks keep the loops free of scalar tails, which a column's short runs paid again
+/// and again.
+pub(crate) const LANES: usize = 8;
+pub(crate) const CHUNK: usize = 64;
+pub(crate) const BLOCKS: usize = CHUNK / LANES;
+
+/// One value per texel of a chunk, by block and lane, for each of three components.
+pub(crate) type Lanes3 = [[[f32; LANES]; BLOCKS]; 3];
+
+/// Eq. 7's last step over a chunk: colour = albedo·(ambient + lit), `lit` the chunk's summed
+/// light terms, for each texel of `texels` (the padded lanes are not written).
+#[inline(always)]
+pub(crate) fn finish_chunk(texels: &[[f32; 4]], ambient: f32, lit: &Lanes3, out: &mut [[f32; 3]]) {
+    let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
+    for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
+        *o = std::array::from_fn(|k| a[k] * (ambient + lit[k][j]));
+    }
+}
+
 /// Shades the texels of one view, a column at a time.
 pub trait Shader: Sync {
     /// Per-column state, reused between columns to avoid allocation.
