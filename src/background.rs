@@ -296,9 +296,18 @@ impl<'a> Background<'a> {
                     }
                 }
                 None => {
+                    // k = row_slope(row) / horiz, linear in the row: its value at row 0 and
+                    // its step down.
+                    let f = self.proj.focal * horiz;
+                    let (k0, dk) = (((self.proj.cy - 0.5) / f) as f32, (1.0 / f) as f32);
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
-                        for row in a..b {
-                            under(&mut column[row * n], sky(self.proj.row_slope(row as u32) / horiz));
+                        let mut colours = [Vec4::ZERO; TAPS];
+                        for r0 in (a..b).step_by(TAPS) {
+                            let k = TAPS.min(b - r0);
+                            sky_run(k0, dk, r0, &mut colours[..k]);
+                            for (r, &c) in (r0..r0 + k).zip(&colours) {
+                                under(&mut column[r * n], c);
+                            }
                         }
                     }
                 }
@@ -352,11 +361,46 @@ fn under(p: &mut [f32; 4], c: Vec4) {
     *p = q.with_w(1.0).to_array();
 }
 
-/// Sky gradient for scenes without a panorama, by height per unit distance `k`.
-fn sky(k: f64) -> Vec4 {
-    let t = (k.max(0.0).atan() / std::f64::consts::FRAC_PI_2) as f32;
+/// Sky gradient for scenes without a panorama, by height per unit distance `k`: from the
+/// horizon's colour to the zenith's by the square root of the elevation angle (0 at the
+/// horizon, 1 straight up). The reference for `sky_run`, which the frame uses.
+#[cfg(test)]
+fn sky(k: f32) -> Vec4 {
     let (h, z) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
-    h + (z - h) * t.sqrt()
+    h + (z - h) * (atan_nonneg(k) * std::f32::consts::FRAC_2_PI).sqrt()
+}
+
+/// `sky` of rows `r0..r0 + out.len()` of a column where k = k0 − dk·row: one loop over the
+/// rows in plain float operations, which vectorises (the libm `atan` a pixel it replaced cost
+/// about 6 ms a 1280×720 frame).
+#[inline(always)]
+fn sky_run(k0: f32, dk: f32, r0: usize, out: &mut [Vec4]) {
+    let mut t = [0.0f32; TAPS];
+    for (i, t) in t.iter_mut().enumerate().take(out.len()) {
+        let k = k0 - (r0 + i) as u32 as f32 * dk;
+        *t = (atan_nonneg(k) * std::f32::consts::FRAC_2_PI).sqrt();
+    }
+    let (h, z) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
+    for (o, &t) in out.iter_mut().zip(&t) {
+        *o = h + (z - h) * t;
+    }
+}
+
+/// atan(max(x, 0)), NaN to 0, within 1.2e-5 radians: Abramowitz and Stegun 4.4.49 on [0, 1],
+/// and atan x = π/2 − atan(1/x) above; selects, not branches, so that a loop of it
+/// vectorises.
+#[inline(always)]
+fn atan_nonneg(x: f32) -> f32 {
+    let x = if x > 0.0 { x } else { 0.0 };
+    let big = x > 1.0;
+    let y = if big { 1.0 / x } else { x };
+    let y2 = y * y;
+    let a = y * (0.999_866 + y2 * (-0.330_299_5 + y2 * (0.180_141 + y2 * (-0.085_133 + y2 * 0.020_835_1))));
+    if big {
+        std::f32::consts::FRAC_PI_2 - a
+    } else {
+        a
+    }
 }
 
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
@@ -526,6 +570,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn atan_nonneg_is_atan_within_its_bound() {
+        for i in 0..=200_000 {
+            let x = i as f32 / 1000.0;
+            assert!((atan_nonneg(x) - x.atan()).abs() < 1.2e-5, "{x}");
+        }
+        for x in [1e10, f32::INFINITY, f32::MAX] {
+            assert!((atan_nonneg(x) - std::f32::consts::FRAC_PI_2).abs() < 1e-6, "{x}");
+        }
+        for x in [-1.0, -0.0, f32::NEG_INFINITY, f32::NAN] {
+            assert_eq!(atan_nonneg(x), 0.0, "{x}");
+        }
+    }
+
+    #[test]
+    fn sky_runs_are_the_gradient() {
+        // The run's rows against `sky` of the same k, and the gradient's ends: the horizon's
+        // colour at k ≤ 0, the zenith's straight up, bluer the higher.
+        let (k0, dk) = (0.9f32, 0.0137f32);
+        for r0 in [0, 5, 60] {
+            let mut out = [Vec4::ZERO; TAPS];
+            sky_run(k0, dk, r0, &mut out);
+            for (i, c) in out.iter().enumerate() {
+                let want = sky(k0 - (r0 + i) as f32 * dk);
+                assert!((*c - want).abs().max_element() < 1e-6, "row {}", r0 + i);
+            }
+        }
+        assert_eq!(sky(-0.3), Vec4::new(0.78, 0.86, 0.95, 0.0));
+        assert!((sky(f32::INFINITY) - Vec4::new(0.33, 0.52, 0.84, 0.0)).abs().max_element() < 1e-6);
+        assert!(sky(0.5).z > sky(2.0).z && sky(0.1).x > sky(0.5).x);
     }
 
     #[test]
