@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Counts, not times: the strip pass's instructions and simulated cache misses per frame, from
+# valgrind's callgrind, for builds compared on a machine too noisy to time them. The same
+# binary and scene give the same counts on every run.
+#
+# Usage: benches/counts.sh SCENE FRAMES BINARY... [-- timedemo flags]
+#   e.g. benches/counts.sh assets/scenes/bench-1000.toml 3 /tmp/old target/release/spritewalk -- --no-morph
+# Needs valgrind (apt-get install valgrind); about 30 s a binary for 3 frames of bench-1000.
+#
+# Counted: the four stages of every strip (`reset`, `draw_strip`, `fill_strip` and
+# `pack_strip`, in their AVX2 clones, so on a CPU with AVX2 and without `--no-avx2`), one
+# thread, over FRAMES frames of the timedemo's path, divided by FRAMES (the scene's loading
+# and the frames' set-up are not counted). The caches simulated are callgrind's first level (the
+# machine's: 32 KB, 8-way) and, as its last level, a 512 KB 8-way cache standing for the
+# EPYC's L2: a miss there is a load from L3 or memory. The prefetchers are not simulated, so a
+# miss costs more when the loads it belongs to are scattered than when they stream.
+set -euo pipefail
+[ $# -ge 3 ] || { sed -n '2,16p' "$0"; exit 2; }
+scene=$1 frames=$2
+shift 2
+bins=()
+while [ $# -gt 0 ] && [ "$1" != "--" ]; do bins+=("$1"); shift; done
+[ "${1:-}" = "--" ] && shift
+command -v valgrind >/dev/null || { echo "counts.sh: valgrind is not installed (apt-get install valgrind)" >&2; exit 1; }
+out=$(mktemp -d)
+printf '%-40s %14s %12s %12s %12s\n' binary "instructions" "D1 misses" "L2 misses" "of which rd"
+for bin in "${bins[@]}"; do
+  f="$out/$(basename "$bin").$RANDOM"
+  RAYON_NUM_THREADS=1 valgrind --tool=callgrind --callgrind-out-file="$f" --cache-sim=yes \
+    --LL=524288,8,64 \
+    --toggle-collect='spritewalk::frame::*_dispatched::clone' \
+    "$bin" timedemo "$scene" --frames "$frames" "$@" >/dev/null 2>&1
+  # The totals line: Ir Dr Dw I1mr D1mr D1mw ILmr DLmr DLmw.
+  callgrind_annotate "$f" 2>/dev/null | awk -v b="$bin" -v n="$frames" '
+    /PROGRAM TOTALS/ && !done {
+      done = 1
+      k = 0
+      for (i = 1; i <= NF; i++) if ($i ~ /^[0-9,]+$/) { gsub(",", "", $i); v[++k] = $i }
+      printf "%-40s %14.0f %12.0f %12.0f %12.0f\n", b, v[1] / n, (v[5] + v[6]) / n, (v[8] + v[9]) / n, v[8] / n
+    }'
+done
+rm -rf "$out"
