@@ -284,14 +284,13 @@ impl<'a> Background<'a> {
                     // The panorama rows the column samples, blended across its two texel
                     // columns once (the panorama is magnified: rows are shared by pixels).
                     let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
+                    // A pixel at a time: runs of 16 rows through plain arrays (the addresses,
+                    // then the lerps, then the compositing) took 6% more instructions for a
+                    // frame of sky and flat ground (`benches/counts.sh`), in the same time.
+                    let last = (p.height - 1) as f32;
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
-                        let mut colours = [Vec4::ZERO; TAPS];
-                        for r0 in (a..b).step_by(TAPS) {
-                            let k = TAPS.min(b - r0);
-                            pano.blended_run(p, r0, first, &blended, &mut colours[..k]);
-                            for (r, &c) in (r0..r0 + k).zip(&colours) {
-                                under(&mut column[r * n], c);
-                            }
+                        for r in a..b {
+                            under(&mut column[r * n], pano.blended(last, r, first, &blended));
                         }
                     }
                 }
@@ -468,23 +467,17 @@ impl PanoColumn {
         Some(lo)
     }
 
-    /// `at` for screen rows `r0..r0 + out.len()` (at most `TAPS`), from the rows `blend_rows`
-    /// blended (`first` the first of them), into `out`: the rows' texel rows and weights in
-    /// one loop over plain arrays (it vectorises), then the lerps, in four lanes (one vector
-    /// operation each; the fourth lane is ignored).
-    #[inline]
-    fn blended_run(&self, pano: &Panorama, r0: usize, first: usize, blended: &[Vec4], out: &mut [Vec4]) {
-        let (mut at, mut fy) = ([0u32; TAPS], [0.0f32; TAPS]);
-        for (k, (at, fy)) in at.iter_mut().zip(&mut fy).enumerate().take(out.len()) {
-            // floor_parts clamps to the image as `y` does (once, not twice).
-            let (y0, f) = floor_parts(self.y_unclamped(r0 + k), (pano.height - 1) as f32);
-            (*at, *fy) = (y0 - first as u32, f);
-        }
-        for ((o, &at), &fy) in out.iter_mut().zip(&at).zip(&fy) {
-            // The row below y0, clamped to the image, is the next blended row (`blend_rows`).
-            let (top, bot) = (blended[at as usize], blended[at as usize + 1]);
-            *o = (top + (bot - top) * fy) * (1.0 / 255.0);
-        }
+    /// `at` for screen row `row`, from the rows `blend_rows` blended (`first` the first of
+    /// them) out of a panorama `last + 1` rows high, in four lanes (one vector operation
+    /// each; the fourth lane is ignored).
+    #[inline(always)]
+    fn blended(&self, last: f32, row: usize, first: usize, blended: &[Vec4]) -> Vec4 {
+        // floor_parts clamps to the image as `y` does (once, not twice).
+        let (y0, f) = floor_parts(self.y_unclamped(row), last);
+        // The row below y0, clamped to the image, is the next blended row (`blend_rows`).
+        let at = (y0 - first as u32) as usize;
+        let (top, bot) = (blended[at], blended[at + 1]);
+        (top + (bot - top) * f) * (1.0 / 255.0)
     }
 
     /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
@@ -541,13 +534,9 @@ mod tests {
             let slope = proj.column_slope(col);
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
             let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
-            // Runs of every length from several starts, as the sky loop takes them.
-            for (r0, n) in [(0, TAPS), (16, TAPS), (3, 1), (40, 10), (49, 1), (7, 5)] {
-                let mut out = [Vec4::ZERO; TAPS];
-                p.blended_run(&pano, r0, first, &blended, &mut out[..n]);
-                for (k, c) in out[..n].iter().enumerate() {
-                    assert_eq!(p.at(&pano, r0 + k), c.truncate().to_array(), "col {col} row {}", r0 + k);
-                }
+            for row in 0..50 {
+                let c = p.blended((pano.height - 1) as f32, row, first, &blended);
+                assert_eq!(p.at(&pano, row), c.truncate().to_array(), "col {col} row {row}");
             }
         }
     }
