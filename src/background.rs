@@ -361,27 +361,38 @@ fn under(p: &mut [f32; 4], c: Vec4) {
 }
 
 /// Sky gradient for scenes without a panorama, by height per unit distance `k`: from the
-/// horizon's colour to the zenith's by the square root of the elevation angle (0 at the
-/// horizon, 1 straight up). The reference for `sky_run`, which the frame uses.
+/// horizon's colour to the zenith's by the square root of the elevation angle. The reference
+/// for `sky_run`, which the frame uses.
 #[cfg(test)]
 fn sky(k: f32) -> Vec4 {
-    let (h, z) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
-    h + (z - h) * (atan_nonneg(k) * std::f32::consts::FRAC_2_PI).sqrt()
+    sky_colour(sky_t(k))
 }
 
-/// `sky` of rows `r0..r0 + out.len()` of a column where k = k0 − dk·row: one loop over the
-/// rows in plain float operations, which vectorises (the libm `atan` a pixel it replaced cost
-/// about 6 ms a 1280×720 frame).
+/// The gradient's parameter at height per unit distance `k`: the square root of the
+/// elevation angle, 0 at the horizon (and below), 1 straight up.
+#[inline(always)]
+fn sky_t(k: f32) -> f32 {
+    (atan_nonneg(k) * std::f32::consts::FRAC_2_PI).sqrt()
+}
+
+/// The gradient's colour at parameter `t`.
+#[inline(always)]
+fn sky_colour(t: f32) -> Vec4 {
+    let (horizon, zenith) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
+    horizon + (zenith - horizon) * t
+}
+
+/// `sky` of rows `r0..r0 + out.len()` of a column where k = k0 − dk·row: the parameters in one
+/// loop over the rows in plain float operations, which vectorises, then the colours (libm's
+/// `atan` a pixel, which this replaced, cost about 7 ms of a 1280×720 frame on one thread).
 #[inline(always)]
 fn sky_run(k0: f32, dk: f32, r0: usize, out: &mut [Vec4]) {
     let mut t = [0.0f32; TAPS];
     for (i, t) in t.iter_mut().enumerate().take(out.len()) {
-        let k = k0 - (r0 + i) as u32 as f32 * dk;
-        *t = (atan_nonneg(k) * std::f32::consts::FRAC_2_PI).sqrt();
+        *t = sky_t(k0 - (r0 + i) as u32 as f32 * dk);
     }
-    let (h, z) = (Vec4::new(0.78, 0.86, 0.95, 0.0), Vec4::new(0.33, 0.52, 0.84, 0.0));
     for (o, &t) in out.iter_mut().zip(&t) {
-        *o = h + (z - h) * t;
+        *o = sky_colour(t);
     }
 }
 
