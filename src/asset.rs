@@ -258,23 +258,29 @@ impl SpriteAsset {
         let toml_path = dir.join("sprite.toml");
         let text = read_text(&toml_path)?;
         let f: SpriteFile = parse_toml(&toml_path, &text)?;
-        let bad = |m: String| Error::invalid(&toml_path, m);
+        // At the key's line where it is written plainly (top-level keys: from line 1).
+        let bad = |key: &str, m: String| Error::Invalid {
+            path: toml_path.clone(),
+            line: crate::scene::key_line(&text, 1, key),
+            message: m,
+        };
         if !(f.radius.is_finite() && f.radius > 0.0 && f.radius < 1e6) {
-            return Err(bad(format!("`radius` must be a finite number in (0, 1e6), got {}", f.radius)));
+            return Err(bad("radius", format!("`radius` must be a finite number in (0, 1e6), got {}", f.radius)));
         }
         if !(f.height.is_finite() && f.height > 0.0 && f.height < 1e6) {
-            return Err(bad(format!("`height` must be a finite number in (0, 1e6), got {}", f.height)));
+            return Err(bad("height", format!("`height` must be a finite number in (0, 1e6), got {}", f.height)));
         }
         if f.views < 1 || f.views > MAX_VIEWS as i64 {
-            return Err(bad(format!("`views` must be in 1..={MAX_VIEWS}, got {}", f.views)));
+            return Err(bad("views", format!("`views` must be in 1..={MAX_VIEWS}, got {}", f.views)));
         }
         let k = f.views as usize;
         let depth_range = match (&f.depth, f.depth_range) {
-            (Some(_), None) => return Err(bad("`depth` is given but `depth_range` is missing".into())),
+            (Some(_), None) => return Err(bad("depth", "`depth` is given but `depth_range` is missing".into())),
             (_, Some([a, b])) if !(a.is_finite() && b.is_finite() && a < b) => {
-                return Err(bad(format!(
-                    "`depth_range` must be two finite numbers [lo, hi] with lo < hi, got [{a}, {b}]"
-                )))
+                return Err(bad(
+                    "depth_range",
+                    format!("`depth_range` must be two finite numbers [lo, hi] with lo < hi, got [{a}, {b}]"),
+                ))
             }
             (_, r) => r.unwrap_or([0.0, 1.0]),
         };
@@ -288,7 +294,7 @@ impl SpriteAsset {
         let map_resolution = match f.map_resolution {
             None => w,
             Some(m) if (1..=65536).contains(&m) => m as usize,
-            Some(m) => return Err(bad(format!("`map_resolution` must be in 1..=65536, got {m}"))),
+            Some(m) => return Err(bad("map_resolution", format!("`map_resolution` must be in 1..=65536, got {m}"))),
         };
         let mut notes = Vec::new();
         let name = dir.display();

@@ -222,7 +222,7 @@ impl<C: Default> ColumnDrawer<C> {
                 // the program (the address is in bounds anyway).
                 unsafe {
                     std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                        next.as_ptr().wrapping_add(r) as *const i8,
+                        next.as_ptr().wrapping_add(r) as *const i8
                     )
                 };
             }

@@ -248,6 +248,46 @@ pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
     (line, col)
 }
 
+/// The line (1-based) of `key = ...` in the table whose contents start on line `table`: that
+/// line itself (an inline table, or a table's first key), or a later line that starts with
+/// the key, before the next table's header. `None` where the key is not written plainly
+/// (quoted, dotted, or left to its default).
+pub fn key_line(text: &str, table: usize, key: &str) -> Option<usize> {
+    let assigns = |s: &str| s.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('='));
+    let mut lines = text.lines().enumerate().skip(table.saturating_sub(1));
+    let (i, first) = lines.next()?;
+    // On the table's own line: `key =` after a `{`, a `,` or the line's start.
+    let on_first = first.match_indices(key).any(|(at, _)| {
+        let before = first[..at].trim_end();
+        (before.is_empty() || before.ends_with('{') || before.ends_with(',')) && assigns(&first[at..])
+    });
+    if on_first {
+        return Some(i + 1);
+    }
+    for (i, line) in lines {
+        let line = line.trim_start();
+        if is_table_header(line) {
+            return None;
+        }
+        if assigns(line) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// Whether a (left-trimmed) line is a table header, `[name]` or `[[name]]` (a row of a
+/// multi-line array, `[1.0, 2.0],`, is not).
+fn is_table_header(line: &str) -> bool {
+    let line = line.split('#').next().unwrap_or("").trim_end();
+    let name = line.trim_start_matches('[').trim_end_matches(']');
+    line.starts_with('[')
+        && line.ends_with(']')
+        && !name.is_empty()
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || "_-.\" ".contains(c))
+        && name.chars().any(|c| c.is_ascii_alphabetic())
+}
+
 /// Parses a TOML document into `T`, mapping errors to file:line:column.
 pub fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T> {
     toml::from_str(text).map_err(|e| {
@@ -276,7 +316,7 @@ pub fn read_text(path: &Path) -> Result<String> {
     String::from_utf8(bytes).map_err(|e| Error::invalid(path, format!("not UTF-8 text: {e}")))
 }
 
-/// Checks values of one table; errors carry the table's line.
+/// Checks values of one table; errors carry the line of the key, or of the table.
 struct Checker<'a> {
     path: &'a Path,
     text: &'a str,
@@ -285,19 +325,18 @@ struct Checker<'a> {
 }
 
 impl Checker<'_> {
-    fn err(&self, message: String) -> Error {
-        Error::Invalid {
-            path: self.path.to_path_buf(),
-            line: Some(self.line),
-            message: format!("{}: {message}", self.what),
-        }
+    /// An error about the table's `key`, at the key's line where it can be found
+    /// (`key_line`), else at the table's line.
+    fn err(&self, key: &str, message: String) -> Error {
+        let line = key_line(self.text, self.line, key).unwrap_or(self.line);
+        Error::Invalid { path: self.path.to_path_buf(), line: Some(line), message: format!("{}: {message}", self.what) }
     }
 
     fn finite(&self, key: &str, v: f64) -> Result<f64> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(self.err(format!("`{key}` must be a finite number, got {v}")))
+            Err(self.err(key, format!("`{key}` must be a finite number, got {v}")))
         }
     }
 
@@ -306,7 +345,7 @@ impl Checker<'_> {
         if v >= lo && v <= hi {
             Ok(v)
         } else {
-            Err(self.err(format!("`{key}` must be in {lo}..={hi}, got {v}")))
+            Err(self.err(key, format!("`{key}` must be in {lo}..={hi}, got {v}")))
         }
     }
 
@@ -315,7 +354,7 @@ impl Checker<'_> {
         if v > 0.0 {
             Ok(v)
         } else {
-            Err(self.err(format!("`{key}` must be greater than 0, got {v}")))
+            Err(self.err(key, format!("`{key}` must be greater than 0, got {v}")))
         }
     }
 
@@ -411,7 +450,7 @@ fn check_camera(ck: &mut Checker, c: &CameraDef) -> Result<CameraStart> {
 fn check_output(ck: &mut Checker, o: &OutputDef) -> Result<(u32, u32)> {
     for (k, v) in [("width", o.width), ("height", o.height)] {
         if v == 0 || v > MAX_OUTPUT_SIDE {
-            return Err(ck.err(format!("`{k}` must be in 1..={MAX_OUTPUT_SIDE}, got {v}")));
+            return Err(ck.err(k, format!("`{k}` must be in 1..={MAX_OUTPUT_SIDE}, got {v}")));
         }
     }
     Ok((o.width, o.height))
@@ -441,7 +480,7 @@ fn check_ground(ck: &mut Checker, g: &GroundDef) -> Result<(Option<Arc<TiledText
 
 fn check_shading(ck: &mut Checker, s: &ShadingDef) -> Result<Shading> {
     let mode = Mode::from_name(&s.mode).ok_or_else(|| {
-        ck.err(format!("unknown shading mode `{}`; expected one of: {}", s.mode, Mode::names().join(", ")))
+        ck.err("mode", format!("unknown shading mode `{}`; expected one of: {}", s.mode, Mode::names().join(", ")))
     })?;
     let ambient = ck.range("ambient", s.ambient, 0.0, 1e3)? as f32;
     Ok(Shading { mode, ambient })
@@ -463,7 +502,7 @@ fn check_lights(ck: &mut Checker, lights: &[Spanned<LightDef>]) -> Result<Vec<Li
             None | Some("none") => Falloff::None,
             Some("inverse_square") => Falloff::InverseSquare,
             Some(other) => {
-                return Err(ck.err(format!("unknown falloff `{other}`; expected `none` or `inverse_square`")))
+                return Err(ck.err("falloff", format!("unknown falloff `{other}`; expected `none` or `inverse_square`")))
             }
         };
         out.push(Light {
@@ -484,7 +523,7 @@ fn check_sprite(ck: &mut Checker, s: &SpriteDef, assets: &mut AssetTable) -> Res
     let yaw = ck.range("yaw_deg", s.yaw_deg, -1e6, 1e6)?.to_radians();
     let scale = ck.range("scale", s.scale, 1e-6, 1e6)?;
     if scale <= 0.0 {
-        return Err(ck.err("`scale` must be greater than 0".into()));
+        return Err(ck.err("scale", "`scale` must be greater than 0".into()));
     }
     let asset = assets.get(&ck.file(&s.asset))?;
     Ok(SpriteInstance { asset, position, yaw, scale })
@@ -498,19 +537,22 @@ fn check_grove(
 ) -> Result<()> {
     let room = MAX_SPRITES.saturating_sub(sprites.len()) as u64;
     if g.count > room {
-        return Err(ck.err(format!("`count` = {} would exceed the limit of {MAX_SPRITES} sprites in a scene", g.count)));
+        return Err(ck.err(
+            "count",
+            format!("`count` = {} would exceed the limit of {MAX_SPRITES} sprites in a scene", g.count),
+        ));
     }
     let mut a = [0.0; 4];
     for (k, v) in a.iter_mut().zip(g.area) {
         *k = ck.range("area", v, -1e9, 1e9)?;
     }
     if a[0] > a[2] || a[1] > a[3] {
-        return Err(ck.err(format!("`area` = [x0, z0, x1, z1] needs x0 <= x1 and z0 <= z1, got {:?}", g.area)));
+        return Err(ck.err("area", format!("`area` = [x0, z0, x1, z1] needs x0 <= x1 and z0 <= z1, got {:?}", g.area)));
     }
     let [s0, s1] = g.scale.unwrap_or([1.0, 1.0]);
     let (s0, s1) = (ck.positive("scale", s0)?, ck.positive("scale", s1)?);
     if s0 > s1 || s1 > 1e6 {
-        return Err(ck.err(format!("`scale` = [min, max] needs 0 < min <= max <= 1e6, got [{s0}, {s1}]")));
+        return Err(ck.err("scale", format!("`scale` = [min, max] needs 0 < min <= max <= 1e6, got [{s0}, {s1}]")));
     }
     let asset = assets.get(&ck.file(&g.asset))?;
     let mut rng = SplitMix64(g.seed);
@@ -589,6 +631,33 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn key_line_finds_the_key_in_its_table() {
+        let t = "[camera]\nyaw_deg = 1\nposition = [\n  [1.0, 2.0],\n]\neye_height = 2\n\n[[light]]\nintensity = 3\n";
+        assert_eq!(key_line(t, 1, "position"), Some(3));
+        assert_eq!(key_line(t, 1, "eye_height"), Some(6), "past a multi-line array's rows");
+        assert_eq!(key_line(t, 1, "deg"), None, "a key's tail is not the key");
+        assert_eq!(key_line(t, 1, "intensity"), None, "not past the next table's header");
+        assert_eq!(key_line(t, 8, "intensity"), Some(9));
+        let inline = "camera = { position = [0, 0], eye_height = 1 }\n";
+        assert_eq!(key_line(inline, 1, "eye_height"), Some(1));
+        assert_eq!(key_line(inline, 1, "height"), None);
+    }
+
+    /// A bad value's error names the line of its key, not only its table's.
+    #[test]
+    fn value_errors_name_the_keys_line() {
+        let dir = std::env::temp_dir().join(format!("spritewalk-keyline-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("s.toml");
+        let text = "# c\n[camera]\nposition = [0.0, 0.0]\nyaw_deg = 0.0\nhfov_deg = 70.0\neye_height = -1.0\n";
+        std::fs::write(&path, text).unwrap();
+        let Err(e) = load(&path) else { panic!("a negative eye height is refused") };
+        let e = e.to_string();
+        assert!(e.contains("s.toml:6:") && e.contains("eye_height"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn line_col_counts_from_one() {

@@ -60,25 +60,26 @@ fn missing_camera_table() {
     bad_scene("nocamera", "[output]\nwidth = 64\nheight = 48\n", &["scene.toml", "camera"]);
 }
 
+/// Bad values are reported at their key's line (not only their table's).
 #[test]
 fn nan_and_infinity_are_refused() {
-    bad_scene("nan", "[camera]\nposition = [nan, 5.0]\n", &["scene.toml:1", "finite"]);
+    bad_scene("nan", "[camera]\nposition = [nan, 5.0]\n", &["scene.toml:2:", "finite"]);
     bad_scene(
         "inf",
         &format!("{CAMERA}[[light]]\nposition = [1.0, inf, 0.0]\nintensity = 1.0\n"),
-        &["scene.toml:3", "[[light]] #1", "finite"],
+        &["scene.toml:4:", "[[light]] #1", "finite"],
     );
 }
 
 #[test]
 fn out_of_range_numbers() {
-    bad_scene("fov", "[camera]\nposition = [0.0, 5.0]\nhfov_deg = 0.0\n", &["scene.toml:1", "hfov_deg"]);
+    bad_scene("fov", "[camera]\nposition = [0.0, 5.0]\nhfov_deg = 0.0\n", &["scene.toml:3:", "hfov_deg"]);
     bad_scene(
         "scale",
         &format!("{CAMERA}[[sprite]]\nasset = \"sprite\"\nposition = [0.0, 0.0]\nscale = -1.0\n"),
-        &["scene.toml:3", "[[sprite]] #1", "scale"],
+        &["scene.toml:6:", "[[sprite]] #1", "scale"],
     );
-    bad_scene("mode", &format!("{CAMERA}[shading]\nmode = \"phong\"\n"), &["scene.toml:3", "phong", "cylinder"]);
+    bad_scene("mode", &format!("{CAMERA}[shading]\nmode = \"phong\"\n"), &["scene.toml:4:", "phong", "cylinder"]);
 }
 
 #[test]
@@ -95,7 +96,7 @@ fn grove_count_past_the_bound() {
     bad_scene(
         "grove",
         &format!("{CAMERA}[[grove]]\nasset = \"sprite\"\ncount = 1000000000\narea = [0.0, 0.0, 1.0, 1.0]\n"),
-        &["scene.toml:3", "[[grove]] #1", "count"],
+        &["scene.toml:5:", "[[grove]] #1", "count"],
     );
 }
 
@@ -129,11 +130,11 @@ fn sprite_asset_errors() {
         |d| image::RgbaImage::new(9, 16).save(d.join("albedo_02.png")).unwrap(),
         &["albedo_02.png", "9x16", "same size"],
     );
-    bad_sprite("radius", |d| edit_toml(d, "radius = 0.5", "radius = 0.0"), &["sprite.toml", "radius"]);
-    bad_sprite("height", |d| edit_toml(d, "height = 2.0", "height = -2.0"), &["sprite.toml", "height"]);
-    bad_sprite("views0", |d| edit_toml(d, "views = 3", "views = 0"), &["sprite.toml", "views"]);
+    bad_sprite("radius", |d| edit_toml(d, "radius = 0.5", "radius = 0.0"), &["sprite.toml:1:", "radius"]);
+    bad_sprite("height", |d| edit_toml(d, "height = 2.0", "height = -2.0"), &["sprite.toml:2:", "height"]);
+    bad_sprite("views0", |d| edit_toml(d, "views = 3", "views = 0"), &["sprite.toml:3:", "views"]);
     bad_sprite("views_million", |d| edit_toml(d, "views = 3", "views = 1000000"), &["sprite.toml", "views"]);
-    bad_sprite("nanradius", |d| edit_toml(d, "radius = 0.5", "radius = nan"), &["sprite.toml", "radius"]);
+    bad_sprite("nanradius", |d| edit_toml(d, "radius = 0.5", "radius = nan"), &["sprite.toml:1:", "radius"]);
     bad_sprite("badtoml", |d| edit_toml(d, "views = 3", "views = [3"), &["sprite.toml:4:"]);
     bad_sprite("unknownkey", |d| edit_toml(d, "views = 3", "views = 3\nshine = 1"), &["sprite.toml:4:", "shine"]);
     bad_sprite("missingview", |d| std::fs::remove_file(d.join("albedo_02.png")).unwrap(), &["albedo_02.png"]);
