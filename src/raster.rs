@@ -213,20 +213,6 @@ impl<C: Default> ColumnDrawer<C> {
         let (r_top, r_bottom) = (map.texel_row_at(first - map.first), map.texel_row_at(end - 1 - map.first));
         let touched = (r_bottom..=r_top).step_by(16).fold(0, |acc, r| acc | column[r]);
         std::hint::black_box(touched);
-        // The next view column (the next screen column's, or close to it): its lines
-        // prefetched now arrive while this column is drawn.
-        if c + 1 < view.width {
-            let next = &view.packed[(c + 1) * view.height..(c + 2) * view.height];
-            for r in (r_bottom..=r_top).step_by(16) {
-                // Safety: a prefetch is only a hint; it never faults and reads nothing into
-                // the program (the address is in bounds anyway).
-                unsafe {
-                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
-                        next.as_ptr().wrapping_add(r) as *const i8
-                    )
-                };
-            }
-        }
         // In four phases, each a simple loop: the pixels to shade (not yet opaque, by the
         // runs of clear bits, which reads no pixel: in a row-major strip each pixel of a
         // column is on a cache line of its own; texel covered), their shading (vectorised by
