@@ -23,6 +23,16 @@ pub enum Error {
         line: Option<usize>,
         message: String,
     },
+    /// An error in a file that a scene refers to, with where the scene refers to it.
+    #[error("{}{}: {what}: {source}", path.display(), location(*line))]
+    Referenced {
+        /// The referring file, and the 1-based line of the reference when known.
+        path: PathBuf,
+        line: Option<usize>,
+        /// The table and key that refer (``[panorama] `image` ``).
+        what: String,
+        source: Box<Error>,
+    },
     /// An image is not a decodable PNG, or has the wrong size or layout.
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
@@ -43,6 +53,7 @@ impl Error {
     pub fn exit_code(&self) -> i32 {
         match self {
             Error::Other(_) => 1,
+            Error::Referenced { source, .. } => source.exit_code(),
             Error::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => 1,
             _ => 2,
         }

@@ -332,6 +332,16 @@ impl Checker<'_> {
         Error::Invalid { path: self.path.to_path_buf(), line: Some(line), message: format!("{}: {message}", self.what) }
     }
 
+    /// `r`, its error (from a file the table's `key` names) told where the scene names it.
+    fn referred<T>(&self, key: &str, r: Result<T>) -> Result<T> {
+        r.map_err(|e| Error::Referenced {
+            path: self.path.to_path_buf(),
+            line: Some(key_line(self.text, self.line, key).unwrap_or(self.line)),
+            what: format!("{} `{key}`", self.what),
+            source: Box::new(e),
+        })
+    }
+
     fn finite(&self, key: &str, v: f64) -> Result<f64> {
         if v.is_finite() {
             Ok(v)
@@ -459,7 +469,7 @@ fn check_output(ck: &mut Checker, o: &OutputDef) -> Result<(u32, u32)> {
 fn check_panorama(ck: &mut Checker, p: &PanoramaDef) -> Result<Panorama> {
     let horizon = ck.range("horizon", p.horizon, 0.0, 1.0)?;
     let vfov = ck.range("vfov_deg", p.vfov_deg, 1.0, 179.0)?;
-    Panorama::load(&ck.file(&p.image), horizon as f32, vfov.to_radians() as f32)
+    ck.referred("image", Panorama::load(&ck.file(&p.image), horizon as f32, vfov.to_radians() as f32))
 }
 
 fn check_ground(ck: &mut Checker, g: &GroundDef) -> Result<(Option<Arc<TiledTexture>>, [f32; 3])> {
@@ -472,7 +482,7 @@ fn check_ground(ck: &mut Checker, g: &GroundDef) -> Result<(Option<Arc<TiledText
         None => DEFAULT_GROUND,
     };
     let tex = match &g.image {
-        Some(img) => Some(Arc::new(TiledTexture::load(&ck.file(img), tile as f32)?)),
+        Some(img) => Some(Arc::new(ck.referred("image", TiledTexture::load(&ck.file(img), tile as f32))?)),
         None => None,
     };
     Ok((tex, color))
@@ -525,7 +535,7 @@ fn check_sprite(ck: &mut Checker, s: &SpriteDef, assets: &mut AssetTable) -> Res
     if scale <= 0.0 {
         return Err(ck.err("scale", "`scale` must be greater than 0".into()));
     }
-    let asset = assets.get(&ck.file(&s.asset))?;
+    let asset = ck.referred("asset", assets.get(&ck.file(&s.asset)))?;
     Ok(SpriteInstance { asset, position, yaw, scale })
 }
 
@@ -554,7 +564,7 @@ fn check_grove(
     if s0 > s1 || s1 > 1e6 {
         return Err(ck.err("scale", format!("`scale` = [min, max] needs 0 < min <= max <= 1e6, got [{s0}, {s1}]")));
     }
-    let asset = assets.get(&ck.file(&g.asset))?;
+    let asset = ck.referred("asset", assets.get(&ck.file(&g.asset)))?;
     let mut rng = SplitMix64(g.seed);
     for _ in 0..g.count {
         let x = a[0] + (a[2] - a[0]) * rng.unit();

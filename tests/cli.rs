@@ -84,8 +84,17 @@ fn out_of_range_numbers() {
 
 #[test]
 fn missing_files_are_named() {
-    bad_scene("noasset", &format!("{CAMERA}[[sprite]]\nasset = \"nothere\"\nposition = [0.0, 0.0]\n"), &["nothere"]);
-    bad_scene("nopano", &format!("{CAMERA}[panorama]\nimage = \"sky.png\"\n"), &["sky.png"]);
+    // The missing file, and where the scene names it.
+    bad_scene(
+        "noasset",
+        &format!("{CAMERA}[[sprite]]\nasset = \"nothere\"\nposition = [0.0, 0.0]\n"),
+        &["nothere", "scene.toml:4: [[sprite]] #1 `asset`"],
+    );
+    bad_scene(
+        "nopano",
+        &format!("{CAMERA}[panorama]\nimage = \"sky.png\"\n"),
+        &["sky.png", "scene.toml:4: [panorama] `image`"],
+    );
     let o = run(&["render", "/nonexistent/scene.toml", "--out", "/tmp/x.png"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/scene.toml"));
