@@ -1,5 +1,5 @@
 //! Per-frame benches: whole frames over resolutions, sprite and light counts, and one group
-//! per stage (background, cull, shade, composite). The morph stage is in `benches/morph.rs`.
+//! per stage (background, panorama, ground, cull, shade, composite). The morph stage is in `benches/morph.rs`.
 //! See benches/README.md for comparing against a saved baseline.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
@@ -64,6 +64,16 @@ fn stages(c: &mut Criterion) {
     let mut r = Renderer::new(&empty);
     let mut pm = tiny_skia::Pixmap::new(1280, 720).unwrap();
     g.bench_function("background/1280x720", |b| b.iter(|| frame(&mut r, &empty, &cam, &mut pm)));
+    // Panorama and ground each alone: the same frame looking up by 0.4 rad (a shift of 387 rows
+    // at this focal length of 914 px: the horizon 27 rows below the bottom row, all sky) and
+    // down by 0.4 (all ground). Each includes the clearing and packing of a whole frame.
+    for (name, pitch) in [("panorama/1280x720", 0.4), ("ground/1280x720", -0.4)] {
+        let cam = Camera { pitch, ..cam };
+        let p = cam.projection(1280, 720);
+        let (top, bottom) = (p.row_slope(0), p.row_slope(719));
+        assert!(if pitch > 0.0 { bottom > 0.0 } else { top < 0.0 }, "{name}: rows of both kinds");
+        g.bench_function(name, |b| b.iter(|| frame(&mut r, &empty, &cam, &mut pm)));
+    }
     // Cull: the billboards of 10,000 sprites around the camera.
     let proj = cam.projection(1280, 720);
     let bases: Vec<DVec2> = (0..10_000).map(|i| DVec2::new((i % 100) as f64 - 50.0, (i / 100) as f64 - 50.0)).collect();
