@@ -328,15 +328,20 @@ impl Checker<'_> {
     /// An error about the table's `key`, at the key's line where it can be found
     /// (`key_line`), else at the table's line.
     fn err(&self, key: &str, message: String) -> Error {
-        let line = key_line(self.text, self.line, key).unwrap_or(self.line);
-        Error::Invalid { path: self.path.to_path_buf(), line: Some(line), message: format!("{}: {message}", self.what) }
+        let line = Some(self.line_of(key));
+        Error::Invalid { path: self.path.to_path_buf(), line, message: format!("{}: {message}", self.what) }
+    }
+
+    /// The line of the table's `key` (`key_line`), or the table's own where it is not found.
+    fn line_of(&self, key: &str) -> usize {
+        key_line(self.text, self.line, key).unwrap_or(self.line)
     }
 
     /// `r`, its error (from a file the table's `key` names) told where the scene names it.
     fn referred<T>(&self, key: &str, r: Result<T>) -> Result<T> {
         r.map_err(|e| Error::Referenced {
             path: self.path.to_path_buf(),
-            line: Some(key_line(self.text, self.line, key).unwrap_or(self.line)),
+            line: Some(self.line_of(key)),
             what: format!("{} `{key}`", self.what),
             source: Box::new(e),
         })
