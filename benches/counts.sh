@@ -24,7 +24,9 @@ while [ $# -gt 0 ] && [ "$1" != "--" ]; do bins+=("$1"); shift; done
 [ "${1:-}" = "--" ] && shift
 flags=("$@")
 command -v valgrind >/dev/null || { echo "counts.sh: valgrind is not installed (apt-get install valgrind)" >&2; exit 1; }
-out=$(mktemp -d)
+# KEEP=DIR keeps callgrind's files there, for `callgrind_annotate --auto=yes FILE` (per line).
+out=${KEEP:-$(mktemp -d)}
+mkdir -p "$out"
 printf '%-40s %14s %12s %12s %12s\n' binary "instructions" "D1 misses" "L2 misses" "of which rd"
 # The timedemo renders a warm-up frame before its FRAMES timed frames, and its first frames
 # touch everything for the first time: each build is counted over 1 and over FRAMES + 1 timed
@@ -51,4 +53,4 @@ for bin in "${bins[@]}"; do
     -v b1="$b1" -v b2="$b2" -v b3="$b3" -v b4="$b4" \
     'BEGIN { printf "%-40s %14.0f %12.0f %12.0f %12.0f\n", b, (b1 - a1) / n, (b2 - a2) / n, (b3 - a3) / n, (b4 - a4) / n }'
 done
-rm -rf "$out"
+[ -n "${KEEP:-}" ] || rm -rf "$out"
