@@ -142,21 +142,25 @@ impl NormalMapShader<'_> {
             let depths = (a..=b).step_by(16).fold(0.0, |acc, i| acc + self.depths[i]);
             std::hint::black_box((normals, depths));
         }
+        // One chunk for the whole run, filled in place: made anew and returned per chunk, its
+        // 1.7 KB were copied (a memcpy) each time.
+        let mut chunk = Chunk::EMPTY;
         for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
             let blocks = rows.len().div_ceil(LANES);
-            let chunk = self.chunk(col, rows, blocks);
+            self.chunk(col, rows, blocks, &mut chunk);
+            let chunk = &chunk;
             let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
             for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
                 if l.inverse_square {
-                    add_light::<true>(l, &chunk, blocks, &mut lit);
+                    add_light::<true>(l, chunk, blocks, &mut lit);
                 } else {
-                    add_light::<false>(l, &chunk, blocks, &mut lit);
+                    add_light::<false>(l, chunk, blocks, &mut lit);
                 }
             }
             super::finish_chunk(texels, self.ambient, &lit, out);
             // Most chunks have none (an OR over the flags, which vectorises, rather than a test
             // a texel).
-            if !chunk.spread.as_flattened().iter().fold(false, |a, &s| a | s) {
+            if !chunk.spread[..blocks].as_flattened().iter().fold(false, |a, &s| a | s) {
                 continue;
             }
             for (j, o) in out.iter_mut().enumerate().filter(|&(j, _)| chunk.spread[j / LANES][j % LANES]) {
@@ -166,9 +170,10 @@ impl NormalMapShader<'_> {
     }
 
     /// The world normals and points of a chunk's texels (`rows`, in `blocks` blocks), which of
-    /// them spread, and the box of those that do not: `pixel`'s operations, lane by lane.
+    /// them spread, and the box of those that do not, into `ch` (its first `blocks` blocks and
+    /// its box: what the run reads): `pixel`'s operations, lane by lane.
     #[inline(always)]
-    fn chunk(&self, col: &NormalMapColumn, rows: &[u32], blocks: usize) -> Chunk {
+    fn chunk(&self, col: &NormalMapColumn, rows: &[u32], blocks: usize, ch: &mut Chunk) {
         let (s, c) = col.sin_cos;
         let mut raw = [[[0.0f32; LANES]; BLOCKS]; 4];
         let mut row = [[0.0f32; LANES]; BLOCKS];
@@ -179,7 +184,6 @@ impl NormalMapShader<'_> {
             (raw[0][b][j], raw[1][b][j], raw[2][b][j], raw[3][b][j]) = (n[0], n[1], n[2], self.depths[i]);
             row[b][j] = r as f32;
         }
-        let mut ch = Chunk::EMPTY;
         let (base, fnrm, height, vh, scale) =
             (col.base, self.facing.n, self.height, self.view.height as f32, self.scale);
         let mut inside = [[false; LANES]; BLOCKS];
@@ -223,7 +227,6 @@ impl NormalMapShader<'_> {
             p_lo: v3(&|k| min(&lo[k + 3])),
             p_hi: v3(&|k| max(&hi[k + 3])),
         };
-        ch
     }
 }
 
@@ -566,12 +569,15 @@ mod tests {
                     let want = sh.pixel(&col, r as usize, *t);
                     assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");
                 }
-                // A whole chunk and a partial one (padded): the box is that of their texels
-                // that do not spread, and no padded lane spreads.
+                // A whole chunk and a partial one (padded), filled into one chunk as the run
+                // does: the box is that of their texels that do not spread, and no padded lane
+                // of the blocks in use spreads.
+                let mut chunk = Chunk::EMPTY;
                 for part in [&rows[..64], &rows[64..]] {
-                    let chunk = sh.chunk(&col, part, part.len().div_ceil(LANES));
+                    let blocks = part.len().div_ceil(LANES);
+                    sh.chunk(&col, part, blocks, &mut chunk);
                     let mut want = ChunkBounds::EMPTY;
-                    for j in 0..CHUNK {
+                    for j in 0..blocks * LANES {
                         let (b, k) = (j / LANES, j % LANES);
                         assert!(j < part.len() || !chunk.spread[b][k]);
                         if j < part.len() && !chunk.spread[b][k] {
