@@ -13,6 +13,7 @@ use crate::background::Background;
 use crate::camera::{Camera, Projection};
 use crate::color::pixel_to_u8;
 use crate::cull::Billboard;
+use crate::morph::MorphParams;
 use crate::occlusion::Coverage;
 use crate::raster::{ColumnDrawer, DrawSprite};
 use crate::scene::{Falloff, Scene, SpriteInstance};
@@ -514,7 +515,8 @@ impl Renderer {
 
     /// The view of every visible sprite: reference views borrowed, morphs from the cache or
     /// computed (in parallel, each distinct key once). The viewing yaw is quantised (to 2/width
-    /// radians of the level's width) before morphing, so a key fixes the result.
+    /// radians of the level's width) before morphing, so a key fixes the result. A morph keeps
+    /// normal and depth layers only for a mode that shades with them (the key has the mode).
     fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
         let (opts, params) = (self.options, self.options.morph_params());
         let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| v.key).collect();
@@ -527,6 +529,7 @@ impl Renderer {
             .map(|k| {
                 let asset = scene.assets[k.asset].for_mode(k.mode);
                 let phi = k.phi(asset.view_count());
+                let params = MorphParams { layers: k.mode.shades_normals(), ..params };
                 let view = crate::morph::select_with(asset, phi, k.level, f64::INFINITY, true, &params);
                 (
                     k,
@@ -554,6 +557,7 @@ impl Renderer {
                         let s = &scene.sprites[v.id];
                         let asset = scene.assets[s.asset].for_mode(v.mode);
                         let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
+                        let params = MorphParams { layers: v.mode.shades_normals(), ..params };
                         match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
                             Cow::Borrowed(b) => Chosen::Ref(b),
                             Cow::Owned(o) => Chosen::Shared(Arc::new(o)),

@@ -44,6 +44,7 @@
 //! so they move with their texel unchanged and blend as coverage-weighted means, keeping
 //! their length as the layers do; the depth is re-expressed in the in-between view),
 //! so every shading mode, `normalmap` included, shades the morphed view like a reference view.
+//! (A morph for a mode that shades only the albedo leaves them out: [`MorphParams::layers`].)
 //! The spans are recomputed. The morph runs at the mip level the frame asks for, so its cost
 //! scales with the sprite's size on screen. Rows are independent: a large view is split into
 //! row ranges warped in parallel, which gives the same bytes for any split and thread count.
@@ -76,6 +77,10 @@ pub struct MorphParams {
     /// The longest run of empty texels in a morphed row, between covered texels and seen as
     /// empty by no view, that is filled from its neighbours.
     pub max_hole: usize,
+    /// Whether the depth morph's view keeps normal and depth layers (the sources' normals
+    /// still shape the warp either way, so the albedo is the same). A morph for a mode that
+    /// shades only the albedo needs neither: without them it takes 20 bytes a texel, not 36.
+    pub layers: bool,
 }
 
 impl Default for MorphParams {
@@ -86,6 +91,7 @@ impl Default for MorphParams {
             connect_slope: 3.0,
             z_tolerance: 2.0,
             max_hole: 2,
+            layers: true,
         }
     }
 }
@@ -266,8 +272,8 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
         width: w,
         height: h,
         albedo: vec![[0.0; 4]; n],
-        normal: with_normals.then(|| vec![[0.0; 3]; n]),
-        depth: Some(vec![0.0; n]),
+        normal: (with_normals && p.layers).then(|| vec![[0.0; 3]; n]),
+        depth: p.layers.then(|| vec![0.0; n]),
         spans: Vec::new(),
         solid: Vec::new(),
         packed: Vec::new(),
@@ -280,7 +286,8 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     let parts = if n >= PARALLEL_TEXELS { rayon::current_num_threads().clamp(1, blocks) } else { 1 };
     let per_part = blocks.div_ceil(parts) * BLOCK;
     let ranges: Vec<(usize, usize)> = (0..h).step_by(per_part).map(|r0| (r0, (r0 + per_part).min(h))).collect();
-    let mut targets: Vec<Columns> = ranges.iter().map(|&(r0, r1)| Columns::new(r0, r1, w, with_normals)).collect();
+    let layers = Layers { normals: out.normal.is_some(), depth: out.depth.is_some() };
+    let mut targets: Vec<Columns> = ranges.iter().map(|&(r0, r1)| Columns::new(r0, r1, w)).collect();
     for col in out.albedo.chunks_mut(h) {
         split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.albedo));
     }
@@ -294,7 +301,7 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
             split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.depth));
         }
     }
-    let run = |t: Columns| warp_rows(sources, scale, with_normals, p, t);
+    let run = |t: Columns| warp_rows(sources, scale, with_normals, layers, p, t);
     if targets.len() > 1 {
         use rayon::prelude::*;
         targets.into_par_iter().for_each(run);
@@ -318,16 +325,16 @@ struct Columns<'a> {
 }
 
 impl<'a> Columns<'a> {
-    fn new(r0: usize, r1: usize, w: usize, with_normals: bool) -> Self {
-        let normals = if with_normals { w } else { 0 };
-        Columns {
-            r0,
-            r1,
-            albedo: Vec::with_capacity(w),
-            normal: Vec::with_capacity(normals),
-            depth: Vec::with_capacity(w),
-        }
+    fn new(r0: usize, r1: usize, w: usize) -> Self {
+        Columns { r0, r1, albedo: Vec::with_capacity(w), normal: Vec::new(), depth: Vec::new() }
     }
+}
+
+/// The layers a warp writes besides the albedo.
+#[derive(Clone, Copy)]
+struct Layers {
+    normals: bool,
+    depth: bool,
 }
 
 /// Splits column `col` of one layer at the row ranges and hands each part to its target.
@@ -347,11 +354,11 @@ fn split_column<'a, 'b, T: 'a>(
 }
 
 /// Warps and blends output rows t.r0..t.r1 (see `warp_views`).
-fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, p: &MorphParams, mut t: Columns) {
+fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, layers: Layers, p: &MorphParams, mut t: Columns) {
     let w = sources[0].view.width;
     let mut warps: Vec<RowWarp> = sources.iter().map(|s| RowWarp::new(s, w, scale, with_normals)).collect();
     let mut blend = Resolved::new(w);
-    let mut block = OutBlock::new(w, with_normals);
+    let mut block = OutBlock::new(w, layers);
     // Rows go in blocks of BLOCK: each block of the column-major views is gathered with
     // contiguous reads per column, and written back with contiguous writes per column.
     for r0 in (t.r0..t.r1).step_by(BLOCK) {
@@ -394,20 +401,20 @@ struct OutBlock {
     stride: usize,
     albedo: Vec<[f32; 4]>,
     normal: Option<Vec<[f32; 3]>>,
-    depth: Vec<f32>,
+    depth: Option<Vec<f32>>,
     lo: usize,
     hi: usize,
 }
 
 impl OutBlock {
-    fn new(w: usize, with_normals: bool) -> Self {
+    fn new(w: usize, layers: Layers) -> Self {
         let stride = block_stride(w);
         OutBlock {
             w,
             stride,
             albedo: vec![[0.0; 4]; stride * BLOCK],
-            normal: with_normals.then(|| vec![[0.0; 3]; stride * BLOCK]),
-            depth: vec![0.0; stride * BLOCK],
+            normal: layers.normals.then(|| vec![[0.0; 3]; stride * BLOCK]),
+            depth: layers.depth.then(|| vec![0.0; stride * BLOCK]),
             lo: w,
             hi: 0,
         }
@@ -429,7 +436,9 @@ impl OutBlock {
             if let Some(n) = &mut self.normal {
                 n[base + c] = clamp_unit(row.nrm[c]);
             }
-            self.depth[base + c] = row.z[c] / scale;
+            if let Some(d) = &mut self.depth {
+                d[base + c] = row.z[c] / scale;
+            }
         }
     }
 
@@ -444,7 +453,9 @@ impl OutBlock {
             if let Some(src) = &self.normal {
                 transpose(src, &mut out.normal[c][r0..r0 + rows], w, c);
             }
-            transpose(&self.depth, &mut out.depth[c][r0..r0 + rows], w, c);
+            if let Some(src) = &self.depth {
+                transpose(src, &mut out.depth[c][r0..r0 + rows], w, c);
+            }
         }
         // Cleared row by row (contiguous) for the next block.
         for k in 0..rows {
@@ -452,7 +463,9 @@ impl OutBlock {
             if let Some(n) = &mut self.normal {
                 n[k * w + lo..k * w + hi].fill([0.0; 3]);
             }
-            self.depth[k * w + lo..k * w + hi].fill(0.0);
+            if let Some(d) = &mut self.depth {
+                d[k * w + lo..k * w + hi].fill(0.0);
+            }
         }
         (self.lo, self.hi) = (self.w, 0);
     }
@@ -1136,6 +1149,40 @@ mod tests {
             let out = warp_views(&[Source { view: &v, yaw: 0.0, delta: 0.2, weight: 1.0 }], radius, &p);
             assert!(out.albedo.iter().flatten().all(|c| c.is_finite()));
         }
+    }
+
+    #[test]
+    fn a_morph_without_layers_has_the_same_albedo() {
+        // A 40 × 70 blob with a tilted normal field and a depth bump, warped by two views
+        // (rows in more than one block): leaving the layers out changes nothing else.
+        let (w, h) = (40, 70);
+        let mut albedo = vec![[0.0; 4]; w * h];
+        let mut normal = vec![[0.0, 0.0, 1.0]; w * h];
+        let mut depth = vec![0.0; w * h];
+        for r in 0..h {
+            for c in 0..w {
+                let (x, y) = (c as f32 - 19.5, r as f32 - 34.5);
+                if x * x / 300.0 + y * y / 1000.0 < 1.0 {
+                    let i = r * w + c;
+                    albedo[i] = [0.2 + c as f32 / 80.0, 0.5, 0.9 - r as f32 / 140.0, 1.0];
+                    normal[i] = [x / 40.0, 0.0, (1.0 - x * x / 1600.0).sqrt()];
+                    depth[i] = 3.0 - x * x / 200.0;
+                }
+            }
+        }
+        let v = View::from_rows(w, h, &albedo, Some(&normal), Some(&depth));
+        let src = [
+            Source { view: &v, yaw: 0.0, delta: 0.2, weight: 0.6 },
+            Source { view: &v, yaw: 0.5, delta: -0.3, weight: 0.4 },
+        ];
+        let full = warp_views(&src, 20.0, &MorphParams::default());
+        let bare = warp_views(&src, 20.0, &MorphParams { layers: false, ..MorphParams::default() });
+        assert!(full.normal.is_some() && full.depth.is_some());
+        assert!(bare.normal.is_none() && bare.depth.is_none());
+        assert!(full.albedo.iter().any(|a| a[3] > 0.0));
+        assert_eq!(full.albedo, bare.albedo);
+        assert_eq!(full.spans, bare.spans);
+        assert_eq!(full.solid, bare.solid);
     }
 
     #[test]

@@ -126,6 +126,12 @@ impl Mode {
         }
     }
 
+    /// Whether the mode shades with a view's normal and depth layers (its asset's, or the
+    /// ones derived for it): a morph made for any other mode needs only the albedo.
+    pub fn shades_normals(self) -> bool {
+        matches!(self, Mode::NormalMap | Mode::Silhouette | Mode::Hull | Mode::HullShadow)
+    }
+
     /// One line on what the mode does.
     pub fn description(self) -> &'static str {
         match self {
