@@ -72,6 +72,8 @@ pub struct View {
     pub width: usize,
     pub height: usize,
     /// Linear RGB + straight coverage alpha, column-major, bottom row first: `c * height + r`.
+    /// Empty in a morph made for a mode that shades only the packed albedo
+    /// (`morph::packed_only`).
     pub albedo: Vec<[f32; 4]>,
     /// Normals in the object frame, same layout; zero where uncovered. The mean normal over
     /// the texel: unit where the surface is flat within it, shorter where it turns (the
@@ -97,6 +99,17 @@ impl View {
     #[inline]
     pub fn idx(&self, c: usize, r: usize) -> usize {
         c * self.height + r
+    }
+
+    /// The bytes its layers hold on the heap (what a kept morph costs the cache).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(&self.albedo[..])
+            + self.normal.as_deref().map_or(0, size_of_val)
+            + self.depth.as_deref().map_or(0, size_of_val)
+            + size_of_val(&self.spans[..])
+            + size_of_val(&self.solid[..])
+            + size_of_val(&self.packed[..])
     }
 
     /// Recomputes the per-column spans and solid runs from the alpha channel, and the packed

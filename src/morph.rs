@@ -44,7 +44,8 @@
 //! so they move with their texel unchanged and blend as coverage-weighted means, keeping
 //! their length as the layers do; the depth is re-expressed in the in-between view),
 //! so every shading mode, `normalmap` included, shades the morphed view like a reference view.
-//! (A morph for a mode that shades only the albedo leaves them out: [`MorphParams::layers`].)
+//! (A morph for a mode that shades only the albedo keeps only the packed albedo the
+//! compositor reads: [`MorphParams::layers`].)
 //! The spans are recomputed. The morph runs at the mip level the frame asks for, so its cost
 //! scales with the sprite's size on screen. Rows are independent: a large view is split into
 //! row ranges warped in parallel, which gives the same bytes for any split and thread count.
@@ -77,9 +78,10 @@ pub struct MorphParams {
     /// The longest run of empty texels in a morphed row, between covered texels and seen as
     /// empty by no view, that is filled from its neighbours.
     pub max_hole: usize,
-    /// Whether the depth morph's view keeps normal and depth layers (the sources' normals
-    /// still shape the warp either way, so the albedo is the same). A morph for a mode that
-    /// shades only the albedo needs neither: without them it takes 20 bytes a texel, not 36.
+    /// Whether a morph keeps its f32 albedo, normal and depth layers (`select_with`; the
+    /// warp leaves out normals and depth from the start, though the sources' normals still
+    /// shape it, so the albedo is the same). A morph for a mode that shades only the packed
+    /// albedo the compositor reads needs none: it then keeps 4 bytes a texel, not 36.
     pub layers: bool,
 }
 
@@ -181,13 +183,18 @@ pub fn select_with<'a>(
     morph: bool,
     p: &MorphParams,
 ) -> Cow<'a, View> {
-    match plan(asset, phi, level, screen_height, morph, p) {
-        Plan::Nearest(k) => Cow::Borrowed(level_of(asset, k, level)),
-        Plan::CrossDissolve(b) => {
-            Cow::Owned(cross_dissolve(level_of(asset, b.k0, level), level_of(asset, b.k1, level), b.frac))
-        }
-        Plan::Warp(b) => Cow::Owned(warp_between(asset, b, level, p)),
-    }
+    let made = match plan(asset, phi, level, screen_height, morph, p) {
+        Plan::Nearest(k) => return Cow::Borrowed(level_of(asset, k, level)),
+        Plan::CrossDissolve(b) => cross_dissolve(level_of(asset, b.k0, level), level_of(asset, b.k1, level), b.frac),
+        Plan::Warp(b) => warp_between(asset, b, level, p),
+    };
+    Cow::Owned(if p.layers { made } else { packed_only(made) })
+}
+
+/// `v` with only what the compositor reads (the packed albedo, the spans and solid runs):
+/// the f32 albedo, normals and depth dropped, 4 bytes a texel kept of 36.
+pub fn packed_only(v: View) -> View {
+    View { albedo: Vec::new(), normal: None, depth: None, ..v }
 }
 
 /// The depth-based morph of `asset` for `b` at `level` (both views must have depth).
@@ -1183,6 +1190,11 @@ mod tests {
         assert_eq!(full.albedo, bare.albedo);
         assert_eq!(full.spans, bare.spans);
         assert_eq!(full.solid, bare.solid);
+        // What the frame keeps of it: the packed albedo the compositor reads, and its spans.
+        let kept = packed_only(bare);
+        assert!(kept.albedo.is_empty() && kept.normal.is_none() && kept.depth.is_none());
+        assert!(kept.packed == full.packed && kept.spans == full.spans && kept.solid == full.solid);
+        assert!(full.heap_bytes() >= 36 * w * h && kept.heap_bytes() < 5 * w * h, "{}", full.heap_bytes());
     }
 
     #[test]
