@@ -113,6 +113,10 @@ pub struct SkipArgs {
     /// pixel; only the time: a kept morph is reused only for the same quantised yaw).
     #[arg(long)]
     pub no_morph_cache: bool,
+    /// The most memory, in MiB, that morphs kept between frames may hold; beyond it the
+    /// longest-unused are forgotten first (changes no pixel; only the time and the memory).
+    #[arg(long, value_name = "MIB", default_value_t = crate::frame::DEFAULT_MORPH_CACHE_BYTES >> 20)]
+    pub morph_cache_mb: usize,
     /// Rebuild every sprite's support maps every frame instead of only when a light or the
     /// support changed (changes no pixel; only the time).
     #[arg(long)]
@@ -151,6 +155,7 @@ impl SkipArgs {
             hidden: !self.no_hidden_skip,
             hidden_min_texels: self.hidden_min_texels,
             morph_cache: !self.no_morph_cache,
+            morph_cache_bytes: self.morph_cache_mb.saturating_mul(1 << 20),
             map_cache: !self.no_map_cache,
             spans: !self.no_spans,
             light_cull: !self.no_light_cull,

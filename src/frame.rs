@@ -53,6 +53,9 @@ pub struct RenderOptions {
     /// yaw is quantised whether or not the cache is on. The timedemo keeps it on, as the
     /// window does (`--no-morph-cache` to morph every frame anew).
     pub morph_cache: bool,
+    /// The most bytes of morphs the cache keeps past a frame: beyond them it forgets the
+    /// longest-unused ones first, though never one the frame just used. Changes no byte.
+    pub morph_cache_bytes: usize,
     /// Keep each sprite's support maps between frames and re-evaluate a light's map only when
     /// that light or the support changed (else every map is rebuilt every frame). Changes no
     /// byte.
@@ -86,6 +89,7 @@ impl Default for RenderOptions {
             hidden: true,
             hidden_min_texels: DEFAULT_HIDDEN_MIN_TEXELS,
             morph_cache: true,
+            morph_cache_bytes: DEFAULT_MORPH_CACHE_BYTES,
             map_cache: true,
             spans: true,
             light_cull: true,
@@ -142,6 +146,10 @@ pub struct FrameStats {
     pub maps_built: usize,
     /// Light maps re-evaluated this frame because their light or their support changed.
     pub maps_rebuilt: usize,
+    /// Bytes of morphs the cache keeps after this frame, and the most it kept after any
+    /// frame of this renderer.
+    pub morph_cache_bytes: usize,
+    pub morph_cache_peak_bytes: usize,
     /// Where the frame's time went.
     pub times: StageTimes,
 }
@@ -169,6 +177,13 @@ const FIRST_BATCH: usize = 32;
 
 /// Frames a cached morph survives unused.
 const MORPH_CACHE_FRAMES: u64 = 90;
+
+/// The morph cache's default bound (`RenderOptions::morph_cache_bytes`): 1 GiB. Unbounded,
+/// the 120-frame sway timedemos at 1280×720 keep at most about 150 MiB of morphs in the
+/// albedo-only scenes (bench-1000, stress: 4 bytes a texel) and 720 MiB in forest, whose hull
+/// mode keeps every layer (36 bytes a texel); bounding forest to 512 MiB made its median
+/// frame 1.36× slower, to 256 MiB 2.5× (README: "Morph memory").
+pub const DEFAULT_MORPH_CACHE_BYTES: usize = 1 << 30;
 
 /// Steps of the viewing yaw per radian for a view `width` texels wide: a step of 2/width
 /// radians, so that the quantised yaw is at most 1/width off, which moves a point on the
@@ -477,6 +492,30 @@ impl Renderer {
         self.stats.culled = self.stats.sprites - visible.len();
         let (now, keep) = (self.frame_no, if self.options.morph_cache { MORPH_CACHE_FRAMES } else { 0 });
         self.morphs.retain(|_, (_, used)| now - *used < keep);
+        self.stats.morph_cache_bytes = self.bound_morph_cache();
+        self.stats.morph_cache_peak_bytes = self.stats.morph_cache_peak_bytes.max(self.stats.morph_cache_bytes);
+    }
+
+    /// Forgets kept morphs, the longest-unused first (ties by key, so the same ones on every
+    /// run), until they hold at most `morph_cache_bytes`; never one used this frame, which
+    /// the next frame most likely shows again. Returns the bytes kept.
+    fn bound_morph_cache(&mut self) -> usize {
+        let bytes = |e: &(Option<Arc<View>>, u64)| e.0.as_deref().map_or(0, View::heap_bytes);
+        let mut total: usize = self.morphs.values().map(bytes).sum();
+        if total <= self.options.morph_cache_bytes {
+            return total;
+        }
+        let now = self.frame_no;
+        let mut old: Vec<(u64, MorphKey)> =
+            self.morphs.iter().filter(|(_, e)| e.1 < now).map(|(k, e)| (e.1, *k)).collect();
+        old.sort_unstable();
+        for (_, k) in old {
+            if total <= self.options.morph_cache_bytes {
+                break;
+            }
+            total -= self.morphs.remove(&k).as_ref().map_or(0, bytes);
+        }
+        total
     }
 
     /// Chooses (or morphs) and sets up the views of `batch` in parallel, then calls `draw`

@@ -33,6 +33,8 @@ pub struct Timing {
     pub drawn: usize,
     pub hidden: usize,
     pub culled: usize,
+    /// The most memory the kept morphs held after any frame, MiB.
+    pub morph_cache_mb: f64,
     /// Median ms per frame of each stage (`StageTimes`; the strip stages in CPU time summed
     /// over threads): where the time goes.
     pub stages: Vec<(&'static str, f64)>,
@@ -79,6 +81,7 @@ impl Timing {
             drawn: stats.drawn,
             hidden: stats.hidden,
             culled: stats.culled,
+            morph_cache_mb: stats.morph_cache_peak_bytes as f64 / (1 << 20) as f64,
             stages: STAGES.iter().map(|&(name, get)| (name, stage_median(get))).collect(),
         }
     }
@@ -87,8 +90,8 @@ impl Timing {
     pub fn to_json(&self) -> String {
         let stages: Vec<String> = self.stages.iter().map(|(k, v)| format!("\"{k}\": {v:.3}")).collect();
         format!(
-            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}, \"stages_ms\": {{{}}}}}",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, stages.join(", ")
+            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}, \"morph_cache_mb\": {:.1}, \"stages_ms\": {{{}}}}}",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, self.morph_cache_mb, stages.join(", ")
         )
     }
 
@@ -105,8 +108,8 @@ impl Timing {
     /// Human-readable summary.
     pub fn to_text(&self) -> String {
         format!(
-            "{} frames: min {:.2} ms, median {:.2} ms, p95 {:.2} ms, max {:.2} ms — {:.1} fps (sprites drawn {}, hidden {}, culled {})",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled
+            "{} frames: min {:.2} ms, median {:.2} ms, p95 {:.2} ms, max {:.2} ms — {:.1} fps (sprites drawn {}, hidden {}, culled {}; morphs kept at most {:.0} MiB)",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, self.morph_cache_mb
         )
     }
 }

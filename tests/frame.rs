@@ -271,6 +271,30 @@ fn the_morph_cache_changes_no_byte() {
 }
 
 #[test]
+fn bounding_the_morph_cache_changes_no_byte() {
+    // A walk that turns, so that morphs of earlier yaws go unused: a cache bounded to nothing
+    // (it keeps only the morphs the frame just used) against an unbounded one, in a mode
+    // that keeps every layer and one that keeps only the packed albedo.
+    for mode in [Mode::Cylinder, Mode::Hull] {
+        let s = small_scene(mode);
+        let (mut bounded, mut unbounded) = (Renderer::new(&s), Renderer::new(&s));
+        bounded.options.morph_cache_bytes = 0;
+        unbounded.options.morph_cache_bytes = usize::MAX;
+        let mut evicted = false;
+        for i in 0..8 {
+            let cam = camera(0.05 * i as f64, -0.1 * i as f64, 4.0 * i as f64, 70.0);
+            let a = bounded.render(&s, &cam, 128, 96).data().to_vec();
+            let b = unbounded.render(&s, &cam, 128, 96).data().to_vec();
+            assert!(a == b, "{}: frame {i} differs with the cache bounded", mode.name());
+            let (kept, all) = (bounded.stats.morph_cache_bytes, unbounded.stats.morph_cache_bytes);
+            assert!(kept <= all, "{}: frame {i} keeps {kept} bytes bounded, {all} unbounded", mode.name());
+            evicted |= kept < all;
+        }
+        assert!(evicted, "{}: the walk never made the bound forget a morph", mode.name());
+    }
+}
+
+#[test]
 fn skipping_hidden_sprites_changes_no_byte_for_any_thread_count() {
     // The dense scenes, first frames (every morph fresh): sprites that nearer ones hide
     // entirely are skipped (not morphed, set up or drawn) against drawing every one; 1 and 2
