@@ -155,19 +155,28 @@ impl TiledTexture {
     /// `sample`'s texel addresses and weights for columns of ground direction `dirs` on a row
     /// at depth `z` (u = eye + z·dir, in tiles), with the same operations per column, written
     /// lane by lane so that they vectorise (the casts through i32: the values are small and
-    /// non-negative, so they equal `sample`'s casts through u32).
+    /// non-negative, so they equal `sample`'s casts through u32). Inlined, so that it is
+    /// compiled into `fill_strip`'s AVX2 clone (a function of its own is built for the
+    /// portable target only: 4 lanes, not 8).
+    #[inline(always)]
     fn taps(&self, level: usize, eye: [f32; 2], z: f32, dirs: &[[f32; 2]], t: &mut Taps) {
         let l = &self.levels[level.min(self.levels.len() - 1)];
         let (w, h) = (l.w as i32, l.h as i32);
+        if level > 0 {
+            // The nearest texel: a loop of its own (the level's test inside the loop kept it
+            // from vectorising).
+            for (a, d) in t.a.iter_mut().zip(dirs) {
+                let (u, v) = (eye[0] + z * d[0], eye[1] + z * d[1]);
+                let (fu, fv) = (u - u.floor(), v - v.floor());
+                let x = floor_index(fu * l.w as f32, (w - 1) as f32) as i32;
+                let y = floor_index(fv * l.h as f32, (h - 1) as f32) as i32;
+                *a = (y * w + x) as u32;
+            }
+            return;
+        }
         for (j, d) in dirs.iter().enumerate() {
             let (u, v) = (eye[0] + z * d[0], eye[1] + z * d[1]);
             let (fu, fv) = (u - u.floor(), v - v.floor());
-            if level > 0 {
-                let x = floor_index(fu * l.w as f32, (w - 1) as f32) as i32;
-                let y = floor_index(fv * l.h as f32, (h - 1) as f32) as i32;
-                t.a[j] = (y * w + x) as u32;
-                continue;
-            }
             // x ∈ [½, w + ½): the bound w + 1 clamps nothing but NaN.
             let (xi, fx) = floor_parts(fu * l.w as f32 + 0.5, (w + 1) as f32);
             let (yi, fy) = floor_parts(fv * l.h as f32 + 0.5, (h + 1) as f32);
@@ -270,7 +279,7 @@ impl<'a> Background<'a> {
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
         // The sky column by column: each screen column walks down one pair of panorama columns
         // (stored column-major) and down its own column of the strip (`n` pixels a row).
-        let mut blended = Vec::new();
+        let (mut blended, mut pairs) = (Vec::new(), Vec::new());
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
             // Column i's rows, `n` pixels apart.
             let column = &mut strip[i..];
@@ -284,13 +293,19 @@ impl<'a> Background<'a> {
                     // The panorama rows the column samples, blended across its two texel
                     // columns once (the panorama is magnified: rows are shared by pixels).
                     let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
-                    // A pixel at a time: runs of 16 rows through plain arrays (the addresses,
-                    // then the lerps, then the compositing) took 6% more instructions for a
-                    // frame of sky and flat ground (`benches/counts.sh`), in the same time.
+                    blend_pairs(&blended, &mut pairs);
+                    // Runs of rows: their pairs and fractions in one plain loop (vectorised),
+                    // then the lerps and the compositing a pixel at a time.
                     let last = (p.height - 1) as f32;
+                    let (mut at, mut frac) = ([0u32; TAPS], [0.0f32; TAPS]);
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
-                        for r in a..b {
-                            under(&mut column[r * n], pano.blended(last, r, first, &blended));
+                        for r0 in (a..b).step_by(TAPS) {
+                            let k = TAPS.min(b - r0);
+                            pano.pair_run(last, r0, first, (&mut at[..k], &mut frac[..k]));
+                            for ((r, &i), &f) in (r0..r0 + k).zip(&at).zip(&frac) {
+                                let [top, d] = pairs[i as usize];
+                                under(&mut column[r * n], (top + d * f) * (1.0 / 255.0));
+                            }
                         }
                     }
                 }
@@ -413,6 +428,14 @@ fn atan_nonneg(x: f32) -> f32 {
     }
 }
 
+/// Each blended row with the difference to the next (`blended[i + 1] − blended[i]`, the value
+/// `PanoColumn::blended` computes for its lerp), so that a pixel's sample is one load of a pair.
+#[inline(always)]
+fn blend_pairs(blended: &[Vec4], out: &mut Vec<[Vec4; 2]>) {
+    out.clear();
+    out.extend(blended.windows(2).map(|w| [w[0], w[1] - w[0]]));
+}
+
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
 struct PanoColumn {
     c0: usize,
@@ -481,6 +504,7 @@ impl PanoColumn {
     /// `at` for screen row `row`, from the rows `blend_rows` blended (`first` the first of
     /// them) out of a panorama `last + 1` rows high, in four lanes (one vector operation
     /// each; the fourth lane is ignored).
+    #[cfg(test)]
     #[inline(always)]
     fn blended(&self, last: f32, row: usize, first: usize, blended: &[Vec4]) -> Vec4 {
         // floor_parts clamps to the image as `y` does (once, not twice).
@@ -489,6 +513,19 @@ impl PanoColumn {
         let at = (y0 - first as u32) as usize;
         let (top, bot) = (blended[at], blended[at + 1]);
         (top + (bot - top) * f) * (1.0 / 255.0)
+    }
+
+    /// For rows `r0..` (as many as `at` holds), what `blended` computes before its lerp: the
+    /// index of the row pair (into `blend_pairs`' output: the blended row at `first` + index
+    /// and the difference to the next) and the fraction between them, in one plain loop that
+    /// vectorises (the row through i32, which gives u32's float for any row).
+    #[inline(always)]
+    fn pair_run(&self, last: f32, r0: usize, first: usize, (at, frac): (&mut [u32], &mut [f32])) {
+        let (y0, dy, r0, first) = (self.y0, self.dy, r0 as i32, first as u32);
+        for (i, (a, f)) in at.iter_mut().zip(frac.iter_mut()).enumerate() {
+            let (row, fr) = floor_parts(y0 + dy * (r0 + i as i32) as f32, last);
+            (*a, *f) = (row - first, fr);
+        }
     }
 
     /// The bilinear sample for screen row `row` (`pano` is the panorama the column was made
@@ -545,9 +582,20 @@ mod tests {
             let slope = proj.column_slope(col);
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
             let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
+            let mut pairs = Vec::new();
+            blend_pairs(&blended, &mut pairs);
+            let last = (pano.height - 1) as f32;
+            // In runs of 16 rows from row 0, 16, ... as the frame takes them.
+            let (mut at, mut frac) = ([0u32; 50], [0.0f32; 50]);
+            for (k, (a, f)) in at.chunks_mut(TAPS).zip(frac.chunks_mut(TAPS)).enumerate() {
+                p.pair_run(last, k * TAPS, first, (a, f));
+            }
             for row in 0..50 {
-                let c = p.blended((pano.height - 1) as f32, row, first, &blended);
+                let c = p.blended(last, row, first, &blended);
                 assert_eq!(p.at(&pano, row), c.truncate().to_array(), "col {col} row {row}");
+                // The frame's form: a pair and a fraction from the vectorised run.
+                let [top, d] = pairs[at[row] as usize];
+                assert_eq!((top + d * frac[row]) * (1.0 / 255.0), c, "col {col} row {row}");
             }
         }
     }

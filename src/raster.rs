@@ -14,6 +14,7 @@ use crate::cull::Billboard;
 use crate::num::floor_index;
 use crate::rowbits;
 use crate::shade::Shader;
+use glam::Vec4;
 
 /// What a sprite needs to be drawn: its billboard and the view it shows.
 pub struct DrawSprite<'a> {
@@ -259,16 +260,17 @@ impl<C: Default> ColumnDrawer<C> {
         for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
             let y = y as usize;
             let px = &mut accum[y * stride];
-            let w = (1.0 - px[3]) * texel[3];
-            px[0] += w * rgb[0];
-            px[1] += w * rgb[1];
-            px[2] += w * rgb[2];
-            px[3] += w;
+            // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
+            // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
+            let p = Vec4::from_array(*px);
+            let w = (1.0 - p.w) * texel[3];
+            let q = p + Vec4::splat(w) * Vec4::new(rgb[0], rgb[1], rgb[2], 1.0);
+            *px = q.to_array();
             if y / 64 != word {
                 opaque[word] |= bits;
                 (word, bits) = (y / 64, 0);
             }
-            bits |= ((px[3] >= OPAQUE) as u64) << (y % 64);
+            bits |= ((q.w >= OPAQUE) as u64) << (y % 64);
         }
         opaque[word] |= bits;
         Some((first, end))
