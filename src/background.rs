@@ -269,11 +269,20 @@ impl<'a> Background<'a> {
 
     /// Composites the background under a strip of columns starting at `x0`, stored
     /// row-major (`h` rows of the strip's width), whose opaque pixels are the set bits of
-    /// `opaque` (`words` per column). Ground rows are the outer loop so that neighbouring
+    /// `opaque` (`words` per column) and the rows of column `i` outside `drawn[i]` are still
+    /// transparent (the sky writes them without reading them; in the ground, a test a pixel
+    /// cost bench-1000 more than it saved). Ground rows are the outer loop so that neighbouring
     /// pixels of a row, which sample neighbouring texels, are done together (the ground
     /// texture is larger than the cache; walking it down a column misses on every row).
     #[inline(always)]
-    pub fn fill_strip(&self, x0: u32, h: usize, strip: &mut [[f32; 4]], opaque: &[u64], words: usize) {
+    pub fn fill_strip(
+        &self,
+        x0: u32,
+        h: usize,
+        strip: &mut [[f32; 4]],
+        (opaque, words): (&[u64], usize),
+        drawn: &[(u32, u32)],
+    ) {
         let n = strip.len() / h.max(1);
         let split = self.horizon_row.min(h);
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
@@ -298,18 +307,26 @@ impl<'a> Background<'a> {
                     // then the lerps and the compositing a pixel at a time.
                     let last = (p.height - 1) as f32;
                     let (mut at, mut frac) = ([0u32; TAPS], [0.0f32; TAPS]);
+                    let (lo, hi) = (drawn[i].0 as usize, drawn[i].1 as usize);
                     for (a, b) in rowbits::clear_runs(bits, 0, split) {
                         for r0 in (a..b).step_by(TAPS) {
                             let k = TAPS.min(b - r0);
                             pano.pair_run(last, r0, first, (&mut at[..k], &mut frac[..k]));
-                            for ((r, &i), &f) in (r0..r0 + k).zip(&at).zip(&frac) {
+                            let samples = (r0..r0 + k).zip(&at).zip(&frac).map(|((r, &i), &f)| {
                                 let [top, d] = pairs[i as usize];
-                                under(&mut column[r * n], (top + d * f) * (1.0 / 255.0));
+                                (r, (top + d * f) * (1.0 / 255.0))
+                            });
+                            if r0 + k <= lo || r0 >= hi {
+                                // No sprite drew on these rows: the pixels are transparent.
+                                samples.for_each(|(r, c)| column[r * n] = opaque_colour(c));
+                            } else {
+                                samples.for_each(|(r, c)| under(&mut column[r * n], c));
                             }
                         }
                     }
                 }
                 None => {
+                    let (lo, hi) = (drawn[i].0 as usize, drawn[i].1 as usize);
                     // k = row_slope(row) / horiz, linear in the row: its value at row 0 and
                     // its step down.
                     let f = self.proj.focal * horiz;
@@ -320,7 +337,7 @@ impl<'a> Background<'a> {
                             let k = TAPS.min(b - r0);
                             sky_run(k0, dk, r0, &mut colours[..k]);
                             for (r, &c) in (r0..r0 + k).zip(&colours) {
-                                under(&mut column[r * n], c);
+                                put(&mut column[r * n], c, (lo..hi).contains(&r));
                             }
                         }
                     }
@@ -373,6 +390,23 @@ fn under(p: &mut [f32; 4], c: Vec4) {
     let v = Vec4::from_array(*p);
     let q = v + Vec4::splat(1.0 - v.w) * c;
     *p = q.with_w(1.0).to_array();
+}
+
+/// `c` as an opaque pixel: what `under` makes of a transparent one (0 + (1 − 0)·c is c, to
+/// the bit but for the sign of a zero, which quantises to the same byte), without reading it.
+#[inline(always)]
+fn opaque_colour(c: Vec4) -> [f32; 4] {
+    c.with_w(1.0).to_array()
+}
+
+/// `under` where a sprite may have drawn (`drawn`), else `c` written without a read.
+#[inline(always)]
+fn put(p: &mut [f32; 4], c: Vec4, drawn: bool) {
+    if drawn {
+        under(p, c);
+    } else {
+        *p = opaque_colour(c);
+    }
 }
 
 /// Sky gradient for scenes without a panorama, by height per unit distance `k`: from the

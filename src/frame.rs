@@ -431,7 +431,7 @@ impl Renderer {
         let mut strip = StripBuffer::default();
         for s in 0..(proj.width as usize).div_ceil(STRIP) {
             strip.reset(STRIP.min(proj.width as usize - s * STRIP), h);
-            bg.fill_strip((s * STRIP) as u32, h, &mut strip.pixels, &strip.opaque, h.div_ceil(64));
+            bg.fill_strip((s * STRIP) as u32, h, &mut strip.pixels, (&strip.opaque, h.div_ceil(64)), &strip.drawn);
             blit_rows(&mut out, &strip.pixels, strip.width, s * STRIP);
         }
         // Every pixel composited (no front-to-back early out), under the frame's other options.
@@ -785,11 +785,15 @@ pub fn mip_level(base_height: usize, screen_height: f64, levels: usize) -> usize
 }
 
 /// A strip of columns being drawn: its pixels (row-major at the strip's width, premultiplied)
-/// and, per column, a bit per row set once the pixel is opaque.
+/// and, per column, a bit per row set once the pixel is opaque and the rows sprites drew
+/// into.
 #[derive(Default)]
 struct StripBuffer {
     pixels: Vec<[f32; 4]>,
     opaque: Vec<u64>,
+    /// Per column, rows `[lo, hi)` that hold every pixel a sprite drew into: the others are
+    /// still transparent, so the background writes them without reading them.
+    drawn: Vec<(u32, u32)>,
     /// Columns, the pixels' row stride.
     width: usize,
 }
@@ -802,6 +806,8 @@ impl StripBuffer {
         self.pixels.resize(n * h, [0.0; 4]);
         self.opaque.clear();
         self.opaque.resize(n * h.div_ceil(64), 0);
+        self.drawn.clear();
+        self.drawn.resize(n, (0, 0));
         self.width = n;
     }
 }
@@ -827,7 +833,7 @@ impl StripPass<'_> {
         let t1 = Instant::now();
         draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, buf, self.opts);
         let t2 = Instant::now();
-        fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, &buf.opaque, h.div_ceil(64));
+        fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, (&buf.opaque, h.div_ceil(64)), &buf.drawn);
         let t3 = Instant::now();
         pack_strip_dispatched(avx2, &buf.pixels, out);
         let t4 = Instant::now();
@@ -861,8 +867,8 @@ crate::avx2_dispatch! {
         x0: u32,
         h: usize,
         strip: &mut [[f32; 4]],
-        opaque: &[u64],
-        words: usize,
+        opaque: (&[u64], usize),
+        drawn: &[(u32, u32)],
     ) = Background::fill_strip;
 }
 
@@ -924,7 +930,10 @@ fn columns<S: Shader>(
         if d.occlusion && crate::rowbits::all_set(opaque, rows.0, rows.1) {
             continue;
         }
-        d.draw(proj, sprite, shader, x, (&mut strip.pixels[i..], strip.width), opaque);
+        if let Some((a, b)) = d.draw(proj, sprite, shader, x, (&mut strip.pixels[i..], strip.width), opaque) {
+            let (lo, hi) = &mut strip.drawn[i];
+            (*lo, *hi) = if lo == hi { (a as u32, b as u32) } else { ((*lo).min(a as u32), (*hi).max(b as u32)) };
+        }
     }
 }
 
