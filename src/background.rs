@@ -163,8 +163,8 @@ impl TiledTexture {
         let l = &self.levels[level.min(self.levels.len() - 1)];
         let (w, h) = (l.w as i32, l.h as i32);
         if level > 0 {
-            // The nearest texel: a loop of its own (the level's test inside the loop kept it
-            // from vectorising).
+            // The nearest texel: a loop of its own (with the level's test inside the shared
+            // loop, the empty frame took 2.4% more instructions: `benches/counts.sh`).
             for (a, d) in t.a.iter_mut().zip(dirs) {
                 let (u, v) = (eye[0] + z * d[0], eye[1] + z * d[1]);
                 let (fu, fv) = (u - u.floor(), v - v.floor());
