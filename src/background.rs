@@ -316,8 +316,7 @@ impl<'a> Background<'a> {
                                 let [top, d] = pairs[i as usize];
                                 (r, (top + d * f) * (1.0 / 255.0))
                             });
-                            if r0 + k <= lo || r0 >= hi {
-                                // No sprite drew on these rows: the pixels are transparent.
+                            if undrawn(r0..r0 + k, (lo, hi)) {
                                 samples.for_each(|(r, c)| column[r * n] = opaque_colour(c));
                             } else {
                                 samples.for_each(|(r, c)| under(&mut column[r * n], c));
@@ -336,8 +335,11 @@ impl<'a> Background<'a> {
                         for r0 in (a..b).step_by(TAPS) {
                             let k = TAPS.min(b - r0);
                             sky_run(k0, dk, r0, &mut colours[..k]);
-                            for (r, &c) in (r0..r0 + k).zip(&colours) {
-                                put(&mut column[r * n], c, (lo..hi).contains(&r));
+                            let rows = (r0..r0 + k).zip(&colours);
+                            if undrawn(r0..r0 + k, (lo, hi)) {
+                                rows.for_each(|(r, &c)| column[r * n] = opaque_colour(c));
+                            } else {
+                                rows.for_each(|(r, &c)| under(&mut column[r * n], c));
                             }
                         }
                     }
@@ -399,14 +401,11 @@ fn opaque_colour(c: Vec4) -> [f32; 4] {
     c.with_w(1.0).to_array()
 }
 
-/// `under` where a sprite may have drawn (`drawn`), else `c` written without a read.
+/// Whether no sprite drew on any of `rows` of a column whose drawn rows are `[lo, hi)`
+/// (none when lo = hi): their pixels are still transparent.
 #[inline(always)]
-fn put(p: &mut [f32; 4], c: Vec4, drawn: bool) {
-    if drawn {
-        under(p, c);
-    } else {
-        *p = opaque_colour(c);
-    }
+fn undrawn(rows: std::ops::Range<usize>, (lo, hi): (usize, usize)) -> bool {
+    rows.end <= lo || rows.start >= hi
 }
 
 /// Sky gradient for scenes without a panorama, by height per unit distance `k`: from the

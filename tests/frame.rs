@@ -247,6 +247,14 @@ fn column_kernel_matches_tiny_skia_source_over() {
 }
 
 #[test]
+fn column_kernel_matches_tiny_skia_under_the_gradient_sky() {
+    // No panorama: the sky is the gradient, whose undrawn rows are written without a read.
+    let mut s = small_scene(Mode::Cylinder);
+    s.panorama = None;
+    check_against_tiny_skia("gradient sky", &s, &camera(0.0, 0.0, 0.0, 70.0), 160, 120);
+}
+
+#[test]
 fn column_kernel_matches_tiny_skia_on_a_dense_scene() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/bench-1000.toml");
     let s = spritewalk::scene::load(&p).unwrap();
