@@ -87,11 +87,11 @@ impl ColumnMap {
 
     /// `texel_row_at(k0 + i)` for each `i` of `out`, in one plain loop that vectorises (the
     /// same operations a lane; k through i32, whose conversion is one vector instruction and
-    /// gives the same float as u32's for any row).
+    /// gives the same float as u32's for any row). `k0` may be negative: rows above `first`
+    /// get the formula's value, clamped to the span (not used by the compositor).
     #[inline(always)]
-    pub fn texel_rows(&self, k0: usize, out: &mut [u32]) {
+    pub fn texel_rows(&self, k0: i32, out: &mut [u32]) {
         let (r0, dr, hi, lo) = (self.r0, self.dr, self.hi as f32, self.lo as u32);
-        let k0 = k0 as i32;
         for (i, o) in out.iter_mut().enumerate() {
             *o = floor_index(r0 - (k0 + i as i32) as f32 * dr, hi).max(lo);
         }
@@ -108,26 +108,93 @@ impl ColumnMap {
     }
 }
 
-/// The rows `ys` of a column to shade whose texels are covered (texel row of row `y`:
-/// `texrows[y - first]`), appended from `m` to the drawer's screen rows, texel rows and
-/// texels; returns the new `m`.
-#[inline(always)]
-fn gather_rows(
-    ys: std::ops::Range<usize>,
-    (texrows, first): (&[u32], usize),
-    column: &[u32],
-    decode: &[f32; 256],
-    (at, rows, texels): (&mut [u32], &mut [u32], &mut [[f32; 4]]),
-    mut m: usize,
-) -> usize {
-    for (y, &r) in ys.clone().zip(&texrows[ys.start - first..ys.end - first]) {
-        let packed = column[r as usize];
-        if packed >> 24 != 0 {
-            (at[m], rows[m], texels[m]) = (y as u32, r, unpack_texel(decode, packed));
-            m += 1;
+/// Rows a window of a column holds: one word of its opaque bits (`rowbits`).
+const WINDOW: usize = 64;
+
+/// The pixels of one window of a column (rows `64·w ..`) to shade and composite: their rows
+/// in the window, texel rows, texels and shaded colours. Fixed arrays, indexed `% WINDOW`:
+/// a window gathers at most `WINDOW` pixels, and the index then needs no bounds check.
+struct Window {
+    texrows: [u32; WINDOW],
+    at: [u32; WINDOW],
+    rows: [u32; WINDOW],
+    texels: [[f32; 4]; WINDOW],
+    rgb: [[f32; 3]; WINDOW],
+    /// The composited pixels' alphas.
+    alpha: [f32; WINDOW],
+}
+
+impl Default for Window {
+    fn default() -> Self {
+        Window {
+            texrows: [0; WINDOW],
+            at: [0; WINDOW],
+            rows: [0; WINDOW],
+            texels: [[0.0; 4]; WINDOW],
+            rgb: [[0.0; 3]; WINDOW],
+            alpha: [0.0; WINDOW],
         }
     }
-    m
+}
+
+impl Window {
+    /// Gathers the rows of `open` (bits of the window's rows, run by run) whose texels are
+    /// covered (texel row of window row `i`: `self.texrows[i]`); returns how many. Not
+    /// inlined: scalar code that needs no AVX2, and in a function of its own its loop keeps
+    /// its count and table in registers (inlined into the column's code, both went to the
+    /// stack and back for every texel).
+    #[inline(never)]
+    fn gather(&mut self, mut open: u64, column: &[u32], decode: &[f32; 256]) -> usize {
+        let mut m = 0;
+        while open != 0 {
+            // The run of open rows [a, b) from the lowest open one.
+            let a = open.trailing_zeros() as usize;
+            let b = a + (!(open >> a)).trailing_zeros() as usize;
+            open &= u64::MAX.checked_shl(b as u32).unwrap_or(0);
+            for i in a..b {
+                let r = self.texrows[i % WINDOW];
+                let packed = column[r as usize];
+                if packed >> 24 != 0 {
+                    let k = m % WINDOW;
+                    (self.at[k], self.rows[k], self.texels[k]) = (i as u32, r, unpack_texel(decode, packed));
+                    m += 1;
+                }
+            }
+        }
+        m
+    }
+
+    /// Composites the `m` shaded pixels under column `accum` (row `y` at `accum[y *
+    /// stride]`) from row `y0`; returns the bits of the window's rows that became opaque.
+    #[inline(always)]
+    fn composite(&mut self, m: usize, (accum, stride): (&mut [[f32; 4]], usize), y0: usize) -> u64 {
+        let pixels = self.at[..m].iter().zip(&self.texels[..m]).zip(&self.rgb[..m]);
+        for (((&i, texel), rgb), alpha) in pixels.zip(&mut self.alpha) {
+            let px = &mut accum[(y0 + i as usize) * stride];
+            // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
+            // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
+            let p = Vec4::from_array(*px);
+            let w = (1.0 - p.w) * texel[3];
+            let q = p + Vec4::splat(w) * Vec4::new(rgb[0], rgb[1], rgb[2], 1.0);
+            *px = q.to_array();
+            *alpha = q.w;
+        }
+        // The bits of the pixels now opaque, in a loop of their own, which vectorises (an OR
+        // of integers: the same word in any order; in the loop above, they took six
+        // instructions a pixel).
+        let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
+        self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
+    }
+}
+
+/// The mask of the rows `[first, end)` within the window of rows `[y0, y0 + 64)`.
+#[inline]
+fn window_mask(y0: usize, first: usize, end: usize) -> u64 {
+    let lo = first.saturating_sub(y0).min(WINDOW);
+    let hi = (end - y0).min(WINDOW);
+    // The lowest n bits (n = 0: none; a shift by 64 is None).
+    let below = |n: usize| u64::MAX.checked_shr((WINDOW - n) as u32).unwrap_or(0);
+    below(hi) & !below(lo)
 }
 
 /// The first `k` in `0..n` for which `pred` is false (`pred` true then false).
@@ -152,16 +219,9 @@ pub struct ColumnDrawer<C> {
     pub occlusion: bool,
     /// Walk only the view column's span (`RenderOptions::spans`).
     pub spans: bool,
-    /// One column set-up and one vectorised run per column (`RenderOptions::hoist`).
+    /// One column set-up and one vectorised run per window (`RenderOptions::hoist`).
     pub hoist: bool,
-    /// The pixels of the current column to shade: screen row, texel row, texel, and the
-    /// shaded colour.
-    at: Vec<u32>,
-    rows: Vec<u32>,
-    texels: Vec<[f32; 4]>,
-    rgb: Vec<[f32; 3]>,
-    /// The texel row of every row of the column's range (`ColumnMap::texel_rows`).
-    texrows: Vec<u32>,
+    window: Box<Window>,
 }
 
 impl<C: Default> ColumnDrawer<C> {
@@ -173,11 +233,7 @@ impl<C: Default> ColumnDrawer<C> {
             occlusion,
             spans: true,
             hoist: true,
-            at: Vec::new(),
-            rows: Vec::new(),
-            texels: Vec::new(),
-            rgb: Vec::new(),
-            texrows: Vec::new(),
+            window: Box::default(),
         }
     }
 
@@ -214,65 +270,45 @@ impl<C: Default> ColumnDrawer<C> {
         let (r_top, r_bottom) = (map.texel_row_at(first - map.first), map.texel_row_at(end - 1 - map.first));
         let touched = (r_bottom..=r_top).step_by(16).fold(0, |acc, r| acc | column[r]);
         std::hint::black_box(touched);
-        // In four phases, each a simple loop: the pixels to shade (not yet opaque, by the
-        // runs of clear bits, which reads no pixel: in a row-major strip each pixel of a
-        // column is on a cache line of its own; texel covered), their shading (vectorised by
-        // the shader), their encoding, their compositing.
-        let n = end - first;
-        let (at, rows, texels) = (&mut self.at, &mut self.rows, &mut self.texels);
-        // Sized for every row, filled up to `m` (no growth checks in the loop).
-        at.resize(n, 0);
-        rows.resize(n, 0);
-        texels.resize(n, [0.0; 4]);
-        // The texel rows first, for the whole range at once (vectorised), so that the gather
-        // below is only loads, a test and stores.
-        self.texrows.resize(n, 0);
-        map.texel_rows(first - map.first, &mut self.texrows);
-        let texrows = (&self.texrows[..], first);
-        // Plain loops, not a closure: they must inline into a dispatched clone (`frame`).
+        // A window of 64 rows at a time (one word of the opaque bits), each in four phases,
+        // each a simple loop: the pixels to shade (not yet opaque, by the runs of clear bits,
+        // which reads no pixel: in a row-major strip each pixel of a column is on a cache
+        // line of its own; texel covered), their shading (vectorised by the shader), their
+        // encoding, their compositing. A window's scratch stays in the first-level cache,
+        // and its opaque bits are one word, stored once.
         let decode = self.decode;
-        let mut m = 0;
-        if self.occlusion {
-            for (a, b) in rowbits::clear_runs(opaque, first, end) {
-                m = gather_rows(a..b, texrows, column, decode, (at, rows, texels), m);
+        let win = &mut *self.window;
+        let w0 = first / WINDOW;
+        for (k, bits) in opaque[w0..=(end - 1) / WINDOW].iter_mut().enumerate() {
+            let y0 = (w0 + k) * WINDOW;
+            let mut open = window_mask(y0, first, end);
+            if self.occlusion {
+                open &= !*bits;
             }
-        } else {
-            m = gather_rows(first..end, texrows, column, decode, (at, rows, texels), m);
-        }
-        let (at, texels) = (&at[..m], &texels[..m]);
-        self.rgb.resize(m, [0.0; 3]);
-        if self.hoist {
-            shader.pixels(&self.col, &rows[..m], texels, &mut self.rgb);
-        } else {
-            // The column's set-up again for each pixel, and the pixel shaded alone (`pixel`
-            // gives the bits `pixels` gives): what the hoisting saves.
-            for ((&r, &texel), rgb) in rows[..m].iter().zip(texels).zip(&mut self.rgb) {
-                shader.column(c, &mut self.col);
-                *rgb = shader.pixel(&self.col, r as usize, texel);
+            if open == 0 {
+                continue;
             }
-        }
-        // Encoded in one flat loop, which vectorises; composited on the encoded values.
-        encode_run(self.rgb.as_flattened_mut());
-        // The opaque bits of the current word gather in a register (the rows only go down
-        // the column), stored once a word: setting them in memory pixel by pixel chained
-        // every pixel's store to the next one's load of the same word.
-        let (mut word, mut bits) = (first / 64, 0u64);
-        for ((&y, texel), rgb) in at.iter().zip(texels.iter()).zip(&self.rgb) {
-            let y = y as usize;
-            let px = &mut accum[y * stride];
-            // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
-            // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
-            let p = Vec4::from_array(*px);
-            let w = (1.0 - p.w) * texel[3];
-            let q = p + Vec4::splat(w) * Vec4::new(rgb[0], rgb[1], rgb[2], 1.0);
-            *px = q.to_array();
-            if y / 64 != word {
-                opaque[word] |= bits;
-                (word, bits) = (y / 64, 0);
+            // The texel rows of all the window's rows (vectorised; rows outside the range
+            // are computed and not used), so that the gather is only loads, a test and
+            // stores. Row y has k = y − map.first, as in `texel_row_at`.
+            map.texel_rows(y0 as i32 - map.first as i32, &mut win.texrows);
+            let m = win.gather(open, column, decode);
+            let (rows, texels) = (&win.rows[..m], &win.texels[..m]);
+            let rgb = &mut win.rgb[..m];
+            if self.hoist {
+                shader.pixels(&self.col, rows, texels, rgb);
+            } else {
+                // The column's set-up again for each pixel, and the pixel shaded alone (`pixel`
+                // gives the bits `pixels` gives): what the hoisting saves.
+                for ((&r, &texel), rgb) in rows.iter().zip(texels).zip(rgb.iter_mut()) {
+                    shader.column(c, &mut self.col);
+                    *rgb = shader.pixel(&self.col, r as usize, texel);
+                }
             }
-            bits |= ((q.w >= OPAQUE) as u64) << (y % 64);
+            // Encoded in one flat loop, which vectorises; composited on the encoded values.
+            encode_run(rgb.as_flattened_mut());
+            *bits |= win.composite(m, (accum, stride), y0);
         }
-        opaque[word] |= bits;
         Some((first, end))
     }
 }
@@ -280,6 +316,44 @@ impl<C: Default> ColumnDrawer<C> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn window_mask_by_hand() {
+        // Window of rows 64..128: the range 70..100 is bits 6..=35.
+        assert_eq!(window_mask(64, 70, 100), ((1u64 << 30) - 1) << 6);
+        // A range that starts above the window and ends below it covers all of it.
+        assert_eq!(window_mask(64, 3, 500), u64::MAX);
+        // Ends inside: rows 128..130 of the window from 128.
+        assert_eq!(window_mask(128, 10, 130), 0b11);
+        // Starts at the window's last row.
+        assert_eq!(window_mask(0, 63, 64), 1 << 63);
+    }
+
+    proptest! {
+        /// The window's gather takes exactly the open rows whose texel is covered, in order,
+        /// with their texel rows and decoded texels: what a plain loop over the rows gives.
+        #[test]
+        fn window_gather_is_the_plain_loop(
+            open in any::<u64>(),
+            texrows in prop::collection::vec(0u32..40, 64),
+            column in prop::collection::vec(prop_oneof![Just(0u32), any::<u32>()], 40),
+        ) {
+            let decode = srgb8_to_linear_table();
+            let mut w = Window::default();
+            w.texrows.copy_from_slice(&texrows);
+            let m = w.gather(open, &column, decode);
+            let want: Vec<(u32, u32, [f32; 4])> = (0..64)
+                .filter(|&i| open >> i & 1 == 1 && column[texrows[i] as usize] >> 24 != 0)
+                .map(|i| (i as u32, texrows[i], unpack_texel(decode, column[texrows[i] as usize])))
+                .collect();
+            prop_assert_eq!(m, want.len());
+            for (k, (i, r, t)) in want.into_iter().enumerate() {
+                prop_assert_eq!((w.at[k], w.rows[k]), (i, r));
+                prop_assert_eq!(w.texels[k].map(f32::to_bits), t.map(f32::to_bits));
+            }
+        }
+    }
 
     /// The vectorised texel rows are `texel_row_at`'s, row for row, for maps that magnify,
     /// minify, start below the span or run past it.
@@ -290,7 +364,7 @@ mod tests {
             let map = ColumnMap { c: 0, first: 10, end: 700, r0, dr, lo, hi };
             for k0 in [0, 1, 7, 333] {
                 let mut out = vec![0; 690 - k0];
-                map.texel_rows(k0, &mut out);
+                map.texel_rows(k0 as i32, &mut out);
                 for (i, &r) in out.iter().enumerate() {
                     assert_eq!(r as usize, map.texel_row_at(k0 + i), "r0 {r0} dr {dr} k {}", k0 + i);
                 }
