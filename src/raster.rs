@@ -141,8 +141,8 @@ impl Window {
     /// Gathers the rows of `open` (bits of the window's rows, run by run) whose texels are
     /// covered (texel row of window row `i`: `self.texrows[i]`); returns how many. Not
     /// inlined: scalar code that needs no AVX2, and in a function of its own its loop keeps
-    /// its count and table in registers (inlined into the column's code, both went to the
-    /// stack and back for every texel).
+    /// its count and tables in registers (inlined into the column's code, the count went to
+    /// the stack and back and the alpha table's address was reloaded for every texel).
     #[inline(never)]
     fn gather(&mut self, mut open: u64, column: &[u32], decode: &[f32; 256]) -> usize {
         let mut m = 0;
