@@ -9,11 +9,11 @@
 use crate::asset::{Span, View};
 use crate::background::OPAQUE;
 use crate::camera::Projection;
-use crate::color::{encode_run, srgb8_to_linear_table, unpack_texel};
+use crate::color::{encode_fast, srgb8_to_linear_table, unpack_texel};
 use crate::cull::Billboard;
 use crate::num::floor_index;
 use crate::rowbits;
-use crate::shade::Shader;
+use crate::shade::{set_rgb, texel_of, Lanes, Lanes3, Shader, BLOCKS, LANES};
 use glam::Vec4;
 
 /// What a sprite needs to be drawn: its billboard and the view it shows.
@@ -112,14 +112,18 @@ impl ColumnMap {
 const WINDOW: usize = 64;
 
 /// The pixels of one window of a column (rows `64·w ..`) to shade and composite: their rows
-/// in the window, texel rows, texels and shaded colours. Fixed arrays, indexed `% WINDOW`:
+/// in the window, texel rows, texels and shaded colours, the last two by component (one
+/// chunk of the shaders' planes: a window is one chunk), and the encoded colours as pixels
+/// (four lanes, for the compositing). Fixed arrays, indexed `% WINDOW`:
 /// a window gathers at most `WINDOW` pixels, and the index then needs no bounds check.
 struct Window {
     texrows: [u32; WINDOW],
     at: [u32; WINDOW],
     rows: [u32; WINDOW],
-    texels: [[f32; 4]; WINDOW],
-    rgb: [[f32; 3]; WINDOW],
+    texels: Lanes<4>,
+    rgb: Lanes3,
+    /// The encoded colours as the pixels composite them: (r, g, b, 1).
+    encoded: [[f32; 4]; WINDOW],
     /// The composited pixels' alphas.
     alpha: [f32; WINDOW],
 }
@@ -130,8 +134,9 @@ impl Default for Window {
             texrows: [0; WINDOW],
             at: [0; WINDOW],
             rows: [0; WINDOW],
-            texels: [[0.0; 4]; WINDOW],
-            rgb: [[0.0; 3]; WINDOW],
+            texels: [[[0.0; LANES]; BLOCKS]; 4],
+            rgb: [[[0.0; LANES]; BLOCKS]; 3],
+            encoded: [[0.0; 4]; WINDOW],
             alpha: [0.0; WINDOW],
         }
     }
@@ -156,7 +161,11 @@ impl Window {
                 let packed = column[r as usize];
                 if packed >> 24 != 0 {
                     let k = m % WINDOW;
-                    (self.at[k], self.rows[k], self.texels[k]) = (i as u32, r, unpack_texel(decode, packed));
+                    (self.at[k], self.rows[k]) = (i as u32, r);
+                    let texel = unpack_texel(decode, packed);
+                    for (plane, v) in self.texels.iter_mut().zip(texel) {
+                        plane.as_flattened_mut()[k] = v;
+                    }
                     m += 1;
                 }
             }
@@ -168,14 +177,15 @@ impl Window {
     /// stride]`) from row `y0`; returns the bits of the window's rows that became opaque.
     #[inline(always)]
     fn composite(&mut self, m: usize, (accum, stride): (&mut [[f32; 4]], usize), y0: usize) -> u64 {
-        let pixels = self.at[..m].iter().zip(&self.texels[..m]).zip(&self.rgb[..m]);
-        for (((&i, texel), rgb), alpha) in pixels.zip(&mut self.alpha) {
+        let a = self.texels[3].as_flattened();
+        let pixels = self.at[..m].iter().zip(&self.encoded).zip(a);
+        for (((&i, colour), &a), alpha) in pixels.zip(&mut self.alpha) {
             let px = &mut accum[(y0 + i as usize) * stride];
             // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
             // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
             let p = Vec4::from_array(*px);
-            let w = (1.0 - p.w) * texel[3];
-            let q = p + Vec4::splat(w) * Vec4::new(rgb[0], rgb[1], rgb[2], 1.0);
+            let w = (1.0 - p.w) * a;
+            let q = p + Vec4::splat(w) * Vec4::from_array(*colour);
             *px = q.to_array();
             *alpha = q.w;
         }
@@ -184,6 +194,31 @@ impl Window {
         // instructions a pixel).
         let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
         self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
+    }
+}
+
+/// `encode_fast` of the first `blocks` blocks of the colour planes, into `out` as the
+/// pixels' four lanes (r, g, b, 1): a block's three encodings are three vector operations,
+/// and its pixels are then stored by shuffles, a few for eight pixels, where assembling each
+/// pixel from the planes took four instructions in the compositing loop.
+#[inline(always)]
+fn encode_blocks(rgb: &Lanes3, blocks: usize, out: &mut [[f32; 4]; WINDOW]) {
+    for (b, out) in out.chunks_exact_mut(LANES).enumerate().take(blocks.min(BLOCKS)) {
+        let mut e = [[0.0f32; LANES]; 3];
+        for k in 0..3 {
+            for j in 0..LANES {
+                e[k][j] = encode_fast(rgb[k][b][j]);
+            }
+        }
+        // Four pixels at a time: the planes' four lanes and a lane of ones, transposed (glam's
+        // shuffles).
+        for (h, out) in out.chunks_exact_mut(4).enumerate() {
+            let lanes = |k: usize| Vec4::from_slice(&e[k][4 * h..4 * h + 4]);
+            let pixels = glam::Mat4::from_cols(lanes(0), lanes(1), lanes(2), Vec4::ONE).transpose();
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = pixels.col(c).to_array();
+            }
+        }
     }
 }
 
@@ -293,20 +328,20 @@ impl<C: Default> ColumnDrawer<C> {
             // stores. Row y has k = y − map.first, as in `texel_row_at`.
             map.texel_rows(y0 as i32 - map.first as i32, &mut win.texrows);
             let m = win.gather(open, column, decode);
-            let (rows, texels) = (&win.rows[..m], &win.texels[..m]);
-            let rgb = &mut win.rgb[..m];
+            let rows = &win.rows[..m];
             if self.hoist {
-                shader.pixels(&self.col, rows, texels, rgb);
+                shader.pixels(&self.col, rows, &win.texels, &mut win.rgb);
             } else {
                 // The column's set-up again for each pixel, and the pixel shaded alone (`pixel`
                 // gives the bits `pixels` gives): what the hoisting saves.
-                for ((&r, &texel), rgb) in rows.iter().zip(texels).zip(rgb.iter_mut()) {
+                for (j, &r) in rows.iter().enumerate() {
                     shader.column(c, &mut self.col);
-                    *rgb = shader.pixel(&self.col, r as usize, texel);
+                    set_rgb(&mut win.rgb, j, shader.pixel(&self.col, r as usize, texel_of(&win.texels, j)));
                 }
             }
-            // Encoded in one flat loop, which vectorises; composited on the encoded values.
-            encode_run(rgb.as_flattened_mut());
+            // Encoded in whole blocks (one vector operation a block and plane), and composited
+            // on the encoded values.
+            encode_blocks(&win.rgb, m.div_ceil(LANES), &mut win.encoded);
             *bits |= win.composite(m, (accum, stride), y0);
         }
         Some((first, end))
@@ -330,6 +365,29 @@ mod tests {
         assert_eq!(window_mask(0, 63, 64), 1 << 63);
     }
 
+    /// The encoded pixels are each texel's three planes through `encode_fast`, and a 1, for
+    /// the blocks asked for and no others.
+    #[test]
+    fn encode_blocks_transposes_the_encoded_planes() {
+        let mut rgb: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
+        for (k, plane) in rgb.iter_mut().enumerate() {
+            for (j, v) in plane.as_flattened_mut().iter_mut().enumerate() {
+                *v = (k * 64 + j) as f32 / 150.0 - 0.1;
+            }
+        }
+        let mut out = [[-7.0; 4]; WINDOW];
+        encode_blocks(&rgb, 3, &mut out);
+        for (j, got) in out.iter().enumerate() {
+            let want = if j < 3 * LANES {
+                let e = |k: usize| encode_fast(rgb[k][j / LANES][j % LANES]);
+                [e(0), e(1), e(2), 1.0]
+            } else {
+                [-7.0; 4]
+            };
+            assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "pixel {j}");
+        }
+    }
+
     proptest! {
         /// The window's gather takes exactly the open rows whose texel is covered, in order,
         /// with their texel rows and decoded texels: what a plain loop over the rows gives.
@@ -350,7 +408,7 @@ mod tests {
             prop_assert_eq!(m, want.len());
             for (k, (i, r, t)) in want.into_iter().enumerate() {
                 prop_assert_eq!((w.at[k], w.rows[k]), (i, r));
-                prop_assert_eq!(w.texels[k].map(f32::to_bits), t.map(f32::to_bits));
+                prop_assert_eq!(texel_of(&w.texels, k).map(f32::to_bits), t.map(f32::to_bits));
             }
         }
     }

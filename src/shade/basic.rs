@@ -6,7 +6,7 @@
 
 use super::cylinder::Facing;
 use super::support::ShadeLight;
-use super::{Lanes3, Shader, BLOCKS, CHUNK, LANES};
+use super::{Lanes, Lanes3, Shader, BLOCKS, CHUNK, LANES};
 use crate::asset::View;
 use glam::Vec3;
 
@@ -108,8 +108,8 @@ impl Shader for NormalMapShader<'_> {
     }
 
     /// `NormalMapShader::run`, in the AVX2 clone where the CPU has it.
-    fn pixels(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
-        run_dispatched(self.avx2, self, col, rows, texels, out);
+    fn pixels(&self, col: &NormalMapColumn, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
+        run_dispatched(self.avx2, self, col, rows, albedo, out);
     }
 }
 
@@ -119,20 +119,21 @@ crate::avx2_dispatch! {
         shader: &NormalMapShader,
         col: &NormalMapColumn,
         rows: &[u32],
-        texels: &[[f32; 4]],
-        out: &mut [[f32; 3]],
+        albedo: &Lanes<4>,
+        out: &mut Lanes3,
     ) = NormalMapShader::run;
 }
 
 impl NormalMapShader<'_> {
-    /// `pixel` over a run, in chunks of plain arrays: the texels' normals and points first,
-    /// then one loop per light over the chunk (`ShadeLight::vector_at` and the clamp, written
-    /// out lane by lane: the same operations in the same order, so the same values), which
-    /// vectorises. Texels whose normals spread (`filtered_lambert`), rare, are shaded by
-    /// `pixel` itself. The loops go over whole blocks of `LANES` texels, the last padded with
-    /// zeros that are never written out (as the cylinder's run does).
+    /// `pixel` over a chunk in plain arrays: the texels' normals and points first, then one
+    /// loop per light over the chunk (`ShadeLight::vector_at` and the clamp, written out lane
+    /// by lane: the same operations in the same order, so the same values), which vectorises.
+    /// Texels whose normals spread (`filtered_lambert`), rare, are shaded by `pixel` itself.
+    /// The loops go over whole blocks of `LANES` texels, the last padded with values that are
+    /// never used (as the cylinder's run does).
     #[inline(always)]
-    fn run(&self, col: &NormalMapColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+    fn run(&self, col: &NormalMapColumn, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
+        let rows = &rows[..rows.len().min(CHUNK)];
         // Touch each cache line of the rows' normals and depths first: independent loads that
         // the core overlaps (the loop below would meet each miss on its own).
         if let (Some(&first), Some(&last)) = (rows.first(), rows.last()) {
@@ -142,30 +143,26 @@ impl NormalMapShader<'_> {
             let depths = (a..=b).step_by(16).fold(0.0, |acc, i| acc + self.depths[i]);
             std::hint::black_box((normals, depths));
         }
-        // One chunk for the whole run, filled in place: made anew and returned per chunk, its
-        // 1.7 KB were copied (a memcpy) each time.
+        let blocks = rows.len().div_ceil(LANES);
         let mut chunk = Chunk::EMPTY;
-        for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            let blocks = rows.len().div_ceil(LANES);
-            self.chunk(col, rows, blocks, &mut chunk);
-            let chunk = &chunk;
-            let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
-            for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
-                if l.inverse_square {
-                    add_light::<true>(l, chunk, blocks, &mut lit);
-                } else {
-                    add_light::<false>(l, chunk, blocks, &mut lit);
-                }
+        self.chunk(col, rows, blocks, &mut chunk);
+        let chunk = &chunk;
+        let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
+        for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
+            if l.inverse_square {
+                add_light::<true>(l, chunk, blocks, &mut lit);
+            } else {
+                add_light::<false>(l, chunk, blocks, &mut lit);
             }
-            super::finish_chunk(texels, self.ambient, &lit, out);
-            // Most chunks have none (an OR over the flags, which vectorises, rather than a test
-            // a texel).
-            if !chunk.spread[..blocks].as_flattened().iter().fold(false, |a, &s| a | s) {
-                continue;
-            }
-            for (j, o) in out.iter_mut().enumerate().filter(|&(j, _)| chunk.spread[j / LANES][j % LANES]) {
-                *o = self.pixel(col, rows[j] as usize, texels[j]);
-            }
+        }
+        super::finish_chunk(albedo, self.ambient, &lit, blocks, out);
+        // Most chunks have none (an OR over the flags, which vectorises, rather than a test a
+        // texel).
+        if !chunk.spread[..blocks].as_flattened().iter().fold(false, |a, &s| a | s) {
+            return;
+        }
+        for (j, &r) in rows.iter().enumerate().filter(|&(j, _)| chunk.spread[j / LANES][j % LANES]) {
+            super::set_rgb(out, j, self.pixel(col, r as usize, super::texel_of(albedo, j)));
         }
     }
 
@@ -563,8 +560,7 @@ mod tests {
                 sh.column(c, &mut col);
                 let rows: Vec<u32> = (0..h as u32).rev().collect();
                 let texels: Vec<[f32; 4]> = rows.iter().map(|&r| v.albedo[v.idx(c, r as usize)]).collect();
-                let mut run = vec![[0.0; 3]; rows.len()];
-                sh.pixels(&col, &rows, &texels, &mut run);
+                let run = super::super::pixels_of(&sh, &col, &rows, &texels);
                 for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
                     let want = sh.pixel(&col, r as usize, *t);
                     assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");

@@ -6,7 +6,7 @@
 //! the cull) is computed once per column; eq. 5–7 run per pixel.
 
 use super::support::SupportMaps;
-use super::Shader;
+use super::{Lanes, Lanes3, Shader};
 use crate::asset::Span;
 use glam::Vec3;
 
@@ -150,8 +150,8 @@ impl Shader for CylinderShader<'_> {
     }
 
     /// `CylinderShader::run`, in the AVX2 clone where the CPU has it.
-    fn pixels(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
-        run_dispatched(self.avx2, self, col, rows, texels, out);
+    fn pixels(&self, col: &CylinderColumn, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
+        run_dispatched(self.avx2, self, col, rows, albedo, out);
     }
 }
 
@@ -161,49 +161,47 @@ crate::avx2_dispatch! {
         shader: &CylinderShader,
         col: &CylinderColumn,
         rows: &[u32],
-        texels: &[[f32; 4]],
-        out: &mut [[f32; 3]],
+        albedo: &Lanes<4>,
+        out: &mut Lanes3,
     ) = CylinderShader::run;
 }
 
 impl CylinderShader<'_> {
-    /// `pixel` over a run, in chunks of plain arrays (the same operations in the same order,
-    /// so the same values): one loop per light over the chunk's pixels, which vectorises. The
-    /// loops go over whole blocks of `LANES` pixels (the last block padded with harmless
-    /// values, never written out; `super::CHUNK`).
+    /// `pixel` over a chunk in plain arrays (the same operations in the same order, so the
+    /// same values): one loop per light over the chunk's pixels, which vectorises. The loops
+    /// go over whole blocks of `LANES` pixels (the last block padded with harmless values,
+    /// never used; `super::CHUNK`).
     #[inline(always)]
-    fn run(&self, col: &CylinderColumn, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
+    fn run(&self, col: &CylinderColumn, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
         use super::{BLOCKS, CHUNK, LANES};
-        for ((rows, texels), out) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)).zip(out.chunks_mut(CHUNK)) {
-            let blocks = rows.len().div_ceil(LANES);
-            let mut r = [[0.0f32; LANES]; BLOCKS];
-            for (r, &row) in r.as_flattened_mut().iter_mut().zip(rows) {
-                *r = row as f32;
+        let rows = &rows[..rows.len().min(CHUNK)];
+        let blocks = rows.len().div_ceil(LANES);
+        let mut r = [[0.0f32; LANES]; BLOCKS];
+        for (r, &row) in r.as_flattened_mut().iter_mut().zip(rows) {
+            *r = row as f32;
+        }
+        let (mut t, mut m, mut inv) = ([[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS]);
+        for b in 0..blocks {
+            for j in 0..LANES {
+                let tj = if col.inv_res == 0.0 { 0.5 } else { ((r[b][j] - col.y1) * col.inv_res).clamp(0.0, 1.0) };
+                t[b][j] = tj;
+                m[b][j] = 2.0 * tj - 1.0;
+                inv[b][j] = 1.0 / (1.0 + m[b][j] * m[b][j]).sqrt();
             }
-            let (mut t, mut m, mut inv) =
-                ([[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS]);
+        }
+        let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
+        for &([au, bu, al, bl], color) in &col.lights {
             for b in 0..blocks {
                 for j in 0..LANES {
-                    let tj = if col.inv_res == 0.0 { 0.5 } else { ((r[b][j] - col.y1) * col.inv_res).clamp(0.0, 1.0) };
-                    t[b][j] = tj;
-                    m[b][j] = 2.0 * tj - 1.0;
-                    inv[b][j] = 1.0 / (1.0 + m[b][j] * m[b][j]).sqrt();
+                    let (t, m) = (t[b][j], m[b][j]);
+                    let d = ((t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv[b][j]).max(0.0);
+                    lit[0][b][j] += color.x * d;
+                    lit[1][b][j] += color.y * d;
+                    lit[2][b][j] += color.z * d;
                 }
             }
-            let mut lit: super::Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
-            for &([au, bu, al, bl], color) in &col.lights {
-                for b in 0..blocks {
-                    for j in 0..LANES {
-                        let (t, m) = (t[b][j], m[b][j]);
-                        let d = ((t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv[b][j]).max(0.0);
-                        lit[0][b][j] += color.x * d;
-                        lit[1][b][j] += color.y * d;
-                        lit[2][b][j] += color.z * d;
-                    }
-                }
-            }
-            super::finish_chunk(texels, self.ambient, &lit, out);
         }
+        super::finish_chunk(albedo, self.ambient, &lit, blocks, out);
     }
 }
 
@@ -330,8 +328,7 @@ mod tests {
                 // More rows than one chunk, some outside the span (t clamps).
                 let rows: Vec<u32> = (0..150).rev().collect();
                 let texels: Vec<[f32; 4]> = rows.iter().map(|&r| [0.3 + r as f32 / 300.0, 0.5, 0.7, 1.0]).collect();
-                let mut run = vec![[0.0; 3]; rows.len()];
-                sh.pixels(&col, &rows, &texels, &mut run);
+                let run = super::super::pixels_of(&sh, &col, &rows, &texels);
                 for ((&r, t), got) in rows.iter().zip(&texels).zip(&run) {
                     let want = sh.pixel(&col, r as usize, *t);
                     assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "avx2={avx2} c={c} r={r}");

@@ -22,17 +22,58 @@ pub(crate) const LANES: usize = 8;
 pub(crate) const CHUNK: usize = 64;
 pub(crate) const BLOCKS: usize = CHUNK / LANES;
 
-/// One value per texel of a chunk, by block and lane, for each of three components.
-pub(crate) type Lanes3 = [[[f32; LANES]; BLOCKS]; 3];
+/// One value per texel of a chunk for each of `K` components: component k of texel j at
+/// `[k][j / LANES][j % LANES]` (planes, so that a block of a component is one vector).
+pub(crate) type Lanes<const K: usize> = [[[f32; LANES]; BLOCKS]; K];
 
-/// Eq. 7's last step over a chunk: colour = albedo·(ambient + lit), `lit` the chunk's summed
-/// light terms, for each texel of `texels` (the padded lanes are not written).
+/// Three components (a colour, a normal, a point) of a chunk's texels.
+pub(crate) type Lanes3 = Lanes<3>;
+
+/// Eq. 7's last step over the first `blocks` blocks of a chunk: colour = albedo·(ambient +
+/// lit), `lit` the chunk's summed light terms, plane by plane (one vector operation a block;
+/// the padded lanes get values that are never used).
 #[inline(always)]
-pub(crate) fn finish_chunk(texels: &[[f32; 4]], ambient: f32, lit: &Lanes3, out: &mut [[f32; 3]]) {
-    let lit = [lit[0].as_flattened(), lit[1].as_flattened(), lit[2].as_flattened()];
-    for (j, (a, o)) in texels.iter().zip(out.iter_mut()).enumerate() {
-        *o = std::array::from_fn(|k| a[k] * (ambient + lit[k][j]));
+pub(crate) fn finish_chunk(albedo: &Lanes<4>, ambient: f32, lit: &Lanes3, blocks: usize, out: &mut Lanes3) {
+    for k in 0..3 {
+        for b in 0..blocks {
+            for j in 0..LANES {
+                out[k][b][j] = albedo[k][b][j] * (ambient + lit[k][b][j]);
+            }
+        }
     }
+}
+
+/// Texel `j` of a chunk's planes, as RGBA.
+#[inline(always)]
+pub(crate) fn texel_of(albedo: &Lanes<4>, j: usize) -> [f32; 4] {
+    let (b, l) = (j / LANES % BLOCKS, j % LANES);
+    [albedo[0][b][l], albedo[1][b][l], albedo[2][b][l], albedo[3][b][l]]
+}
+
+/// Writes `rgb` as texel `j` of a chunk's colour planes.
+#[inline(always)]
+pub(crate) fn set_rgb(out: &mut Lanes3, j: usize, rgb: [f32; 3]) {
+    let (b, l) = (j / LANES % BLOCKS, j % LANES);
+    (out[0][b][l], out[1][b][l], out[2][b][l]) = (rgb[0], rgb[1], rgb[2]);
+}
+
+/// `Shader::pixels` over any number of texels given as RGBA, a chunk at a time: the run's
+/// values texel by texel, for the tests that hold them against `pixel`.
+#[cfg(test)]
+pub(crate) fn pixels_of<S: Shader>(s: &S, col: &S::Column, rows: &[u32], texels: &[[f32; 4]]) -> Vec<[f32; 3]> {
+    let mut out = Vec::with_capacity(rows.len());
+    for (rows, texels) in rows.chunks(CHUNK).zip(texels.chunks(CHUNK)) {
+        let mut albedo: Lanes<4> = [[[f32::NAN; LANES]; BLOCKS]; 4];
+        for (j, t) in texels.iter().enumerate() {
+            for (k, &v) in t.iter().enumerate() {
+                albedo[k][j / LANES][j % LANES] = v;
+            }
+        }
+        let mut rgb: Lanes3 = [[[f32::NAN; LANES]; BLOCKS]; 3];
+        s.pixels(col, rows, &albedo, &mut rgb);
+        out.extend((0..rows.len()).map(|j| std::array::from_fn(|k| rgb[k][j / LANES][j % LANES])));
+    }
+    out
 }
 
 /// Shades the texels of one view, a column at a time.
@@ -43,11 +84,12 @@ pub trait Shader: Sync {
     fn column(&self, c: usize, col: &mut Self::Column);
     /// Linear RGB of the texel in row `r` (from the bottom) of the prepared column.
     fn pixel(&self, col: &Self::Column, r: usize, albedo: [f32; 4]) -> [f32; 3];
-    /// `pixel` for a run of texels of the prepared column (rows `rows`, texels `texels`),
-    /// written to `out[i]`: the same values, in a form the compiler can vectorise.
-    fn pixels(&self, col: &Self::Column, rows: &[u32], texels: &[[f32; 4]], out: &mut [[f32; 3]]) {
-        for ((o, &r), &t) in out.iter_mut().zip(rows).zip(texels) {
-            *o = self.pixel(col, r as usize, t);
+    /// `pixel` for up to `CHUNK` texels of the prepared column (rows `rows`, the albedo of
+    /// texel j in `albedo`'s planes at j), written to `out`'s planes at j: the same values, in
+    /// a form the compiler can vectorise. Lanes past `rows.len()` are padding, in and out.
+    fn pixels(&self, col: &Self::Column, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
+        for (j, &r) in rows.iter().enumerate() {
+            set_rgb(out, j, self.pixel(col, r as usize, texel_of(albedo, j)));
         }
     }
 }
