@@ -70,13 +70,18 @@ pub struct NormalMapShader<'a> {
     pub avx2: bool,
 }
 
-/// A column of `normalmap`: its index and its position along the image's right axis.
+/// A column of `normalmap`: its index and its position along the image's right axis, and the
+/// scratch of its runs.
 #[derive(Default)]
 pub struct NormalMapColumn {
     c: usize,
     base: Vec3,
     /// sin and cos of the object's yaw (hoisted out of the per-pixel loop).
     sin_cos: (f32, f32),
+    /// The chunk a run fills, kept from run to run: made anew for each run (a window's), it was
+    /// copied from the empty chunk every time (a `memcpy` of 1.7 KB a window, besides 1.3 KB
+    /// of scratch arrays zeroed).
+    chunk: std::cell::RefCell<Chunk>,
 }
 
 /// Rotates an object-frame vector by the object's yaw about +y (positive turns left).
@@ -144,9 +149,9 @@ impl NormalMapShader<'_> {
             std::hint::black_box((normals, depths));
         }
         let blocks = rows.len().div_ceil(LANES);
-        let mut chunk = Chunk::EMPTY;
+        let mut chunk = col.chunk.borrow_mut();
         self.chunk(col, rows, blocks, &mut chunk);
-        let chunk = &chunk;
+        let chunk = &*chunk;
         let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
         for l in self.lights.iter().filter(|l| !(self.cull_lights && chunk.bounds.dark(l))) {
             if l.inverse_square {
@@ -172,8 +177,9 @@ impl NormalMapShader<'_> {
     #[inline(always)]
     fn chunk(&self, col: &NormalMapColumn, rows: &[u32], blocks: usize, ch: &mut Chunk) {
         let (s, c) = col.sin_cos;
-        let mut raw = [[[0.0f32; LANES]; BLOCKS]; 4];
-        let mut row = [[0.0f32; LANES]; BLOCKS];
+        // The layers' values and the rows, by lane, in the chunk's scratch (the padded lanes
+        // keep values of earlier runs, which give values no texel uses).
+        let (raw, row) = (&mut ch.raw, &mut ch.row);
         for (j, &r) in rows.iter().enumerate() {
             let i = self.view.idx(col.c, r as usize);
             let (b, j) = (j / LANES, j % LANES);
@@ -235,6 +241,10 @@ struct Chunk {
     /// The texels that `pixel` shades (their normals spread).
     spread: [[bool; LANES]; BLOCKS],
     bounds: ChunkBounds,
+    /// Scratch: each texel's normal (object frame) and depth as the layers hold them, and its
+    /// row.
+    raw: Lanes<4>,
+    row: [[f32; LANES]; BLOCKS],
 }
 
 impl Chunk {
@@ -243,7 +253,15 @@ impl Chunk {
         p: [[[0.0; LANES]; BLOCKS]; 3],
         spread: [[false; LANES]; BLOCKS],
         bounds: ChunkBounds::EMPTY,
+        raw: [[[0.0; LANES]; BLOCKS]; 4],
+        row: [[0.0; LANES]; BLOCKS],
     };
+}
+
+impl Default for Chunk {
+    fn default() -> Self {
+        Chunk::EMPTY
+    }
 }
 
 /// Adds light `l`'s term (`ShadeLight::vector_at`, then the clamped Lambert term: the same
