@@ -175,14 +175,6 @@ pub fn encode_fast(l: f32) -> f32 {
     }
 }
 
-/// `encode_fast` of every value of `v`, in place.
-#[inline(always)]
-pub fn encode_run(v: &mut [f32]) {
-    for x in v {
-        *x = encode_fast(*x);
-    }
-}
-
 /// 0..1 to a byte, rounding to nearest; NaN gives 0.
 #[inline]
 pub fn to_u8(v: f32) -> u8 {
@@ -333,11 +325,6 @@ mod tests {
         assert_eq!(encode_fast(-3.0), 0.0);
         assert_eq!(encode_fast(1.0), 1.0);
         assert_eq!(encode_fast(7.0), 1.0);
-        // The flat loop is the per-value function.
-        let mut v: Vec<f32> = (0..999).map(|i| i as f32 / 900.0 - 0.05).collect();
-        let want: Vec<f32> = v.iter().map(|&l| encode_fast(l)).collect();
-        encode_run(&mut v);
-        assert_eq!(v, want);
     }
 
     /// The IEC curve in f64, the reference for the fast encoding.
