@@ -666,11 +666,13 @@ proptest! {
         for literal in [false, true] {
             let mut maps = SupportMaps::new(m, a.radius, a.height, literal);
             maps.update(&lights);
-            for (i, map) in maps.lights.iter().enumerate() {
-                prop_assert!(
-                    map.upper.iter().chain(&map.lower).all(|v| v.is_finite()),
-                    "light {} {:?}: a map vector is not finite", i, map.light
-                );
+            for j in 0..m {
+                for (i, v) in maps.component(j).iter().enumerate() {
+                    prop_assert!(
+                        v.iter().all(|v| v.is_finite()),
+                        "light {} {:?}, component {}: a map vector is not finite", i, lights[i], j
+                    );
+                }
             }
         }
         for l in &lights {

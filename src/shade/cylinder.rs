@@ -124,8 +124,7 @@ impl Shader for CylinderShader<'_> {
         col.y1 = span.y1 as f32;
         col.inv_res = if span.res_y() == 0 { 0.0 } else { 1.0 / span.res_y() as f32 };
         col.lights.clear();
-        for (map, &color) in self.maps.lights.iter().zip(self.colors) {
-            let (lu, ll) = (map.upper[g.j], map.lower[g.j]);
+        for (&[lu, ll], &color) in self.maps.component(g.j).iter().zip(self.colors) {
             if !(self.cull_lights && provably_dark(g.nc, lu, ll)) {
                 col.lights.push(([lu.dot(g.nc), lu.y, ll.dot(g.nc), ll.y], color));
             }
@@ -279,7 +278,7 @@ mod tests {
 
     #[test]
     fn hoisted_pixel_equals_the_equations() {
-        use super::super::support::{LightMap, ShadeLight, SupportMaps};
+        use super::super::support::{ShadeLight, SupportMaps};
         let light =
             ShadeLight { position: Vec3::new(2.0, 3.0, 1.0), intensity: 0.9, color: Vec3::ONE, inverse_square: false };
         let mut maps = SupportMaps::new(16, 1.0, 2.0, false);
@@ -292,10 +291,10 @@ mod tests {
         for c in 0..8 {
             sh.column(c, &mut col);
             let g = column_geometry(c, 8, 1.0, &f, 16);
-            let lm: &LightMap = &maps.lights[0];
+            let [lu, ll] = maps.component(g.j)[0];
             for r in 2..=12 {
                 let t = span_t(r, Span { y1: 2, y2: 12 });
-                let l = eq5_light(t, lm.upper[g.j], lm.lower[g.j]);
+                let l = eq5_light(t, lu, ll);
                 let want = eq7_colour(Vec3::splat(0.5), 0.1, Vec3::splat(l.dot(eq6_normal(g.nc, t)).max(0.0)));
                 let got = Vec3::from_array(sh.pixel(&col, r, [0.5, 0.5, 0.5, 1.0]));
                 assert!((got - want).length() < 1e-5, "c={c} r={r}: {got} vs {want}");

@@ -73,35 +73,25 @@ pub fn literal_keeps(light: Vec3, j: usize, m: usize) -> bool {
     light.x * n.x + light.z * n.z > 0.0
 }
 
-/// One light's maps: the light vectors at every upper and lower rim component.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LightMap {
-    /// The light these vectors were computed for (to know when to rebuild).
-    pub light: ShadeLight,
-    pub upper: Vec<Vec3>,
-    pub lower: Vec<Vec3>,
-}
-
-impl LightMap {
-    /// Builds Lu[j] = E·normalize(I − Pu_j), Ll[j] = E·normalize(I − Pl_j) for all j (§3.2).
-    /// With `literal`, vectors of components whose half-space excludes the light are zero.
-    pub fn build(light: ShadeLight, m: usize, radius: f32, height: f32, literal: bool) -> LightMap {
-        let (mut upper, mut lower) = (Vec::with_capacity(m), Vec::with_capacity(m));
-        for j in 0..m {
-            let (pu, pl) = rim_points(j, m, radius, height);
-            if literal && !literal_keeps(light.position, j, m) {
-                upper.push(Vec3::ZERO);
-                lower.push(Vec3::ZERO);
-            } else {
-                upper.push(light.vector_at(pu));
-                lower.push(light.vector_at(pl));
-            }
-        }
-        LightMap { light, upper, lower }
+/// Lu[j] = E·normalize(I − Pu_j) and Ll[j] = E·normalize(I − Pl_j) of one light at rim
+/// component j of M (§3.2). With `literal`, both are zero where j's half-space excludes the
+/// light.
+pub fn rim_vectors(light: &ShadeLight, j: usize, m: usize, radius: f32, height: f32, literal: bool) -> [Vec3; 2] {
+    if literal && !literal_keeps(light.position, j, m) {
+        return [Vec3::ZERO; 2];
     }
+    let (pu, pl) = rim_points(j, m, radius, height);
+    [light.vector_at(pu), light.vector_at(pl)]
 }
 
-/// The shading maps of one support at one resolution: one `LightMap` per light.
+/// The shading maps of one support at one resolution: per light, its vectors at every upper
+/// and lower rim component.
+///
+/// Stored by rim component, the lights of a component side by side (`[Lu_i[j], Ll_i[j]]` at
+/// `j·L + i`): a screen column reads one component of every light, so its vectors are one
+/// run of 24·L bytes, a cache line or two, where a map a light and a rim took a line each
+/// (eight lines a column for four lights, most of them missed: a frame reads the maps of a
+/// thousand sprites).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SupportMaps {
     /// M: rim components per rim.
@@ -109,33 +99,50 @@ pub struct SupportMaps {
     pub radius: f32,
     pub height: f32,
     pub literal: bool,
-    pub lights: Vec<LightMap>,
+    /// The lights the vectors were computed for (to know when to rebuild).
+    lights: Vec<ShadeLight>,
+    vectors: Vec<[Vec3; 2]>,
 }
 
 impl SupportMaps {
     /// Empty maps (no lights yet) for a support.
     pub fn new(m: usize, radius: f32, height: f32, literal: bool) -> SupportMaps {
-        SupportMaps { m, radius, height, literal, lights: Vec::new() }
+        SupportMaps { m, radius, height, literal, lights: Vec::new(), vectors: Vec::new() }
     }
 
-    /// Brings the maps up to date with `lights`, rebuilding only the light maps whose light
-    /// changed. Returns how many light maps were (re)built.
+    /// The lights the maps hold, in order.
+    pub fn lights(&self) -> &[ShadeLight] {
+        &self.lights
+    }
+
+    /// `[Lu_i[j], Ll_i[j]]` of every light i at rim component j, in the lights' order.
+    #[inline]
+    pub fn component(&self, j: usize) -> &[[Vec3; 2]] {
+        let n = self.lights.len();
+        &self.vectors[j * n..(j + 1) * n]
+    }
+
+    /// Brings the maps up to date with `lights`, rebuilding only the vectors of the lights
+    /// that changed (a light kept at its index keeps its vectors, copied when the number of
+    /// lights changes). Returns how many lights' maps were (re)built.
     pub fn update(&mut self, lights: &[ShadeLight]) -> usize {
-        self.lights.truncate(lights.len());
-        let mut built = 0;
-        for (i, l) in lights.iter().enumerate() {
-            if self.lights.get(i).is_some_and(|m| m.light == *l) {
-                continue;
+        let (old, n) = (self.lights.len(), lights.len());
+        let changed: Vec<bool> = (0..n).map(|i| self.lights.get(i) != Some(&lights[i])).collect();
+        if n != old {
+            // Re-laid out at the new stride, the kept lights' vectors copied.
+            let (mut vectors, kept) = (vec![[Vec3::ZERO; 2]; self.m * n], old.min(n));
+            for j in 0..self.m {
+                vectors[j * n..j * n + kept].copy_from_slice(&self.vectors[j * old..j * old + kept]);
             }
-            let map = LightMap::build(*l, self.m, self.radius, self.height, self.literal);
-            if i < self.lights.len() {
-                self.lights[i] = map;
-            } else {
-                self.lights.push(map);
-            }
-            built += 1;
+            self.vectors = vectors;
         }
-        built
+        self.lights = lights.to_vec();
+        for (i, l) in lights.iter().enumerate().filter(|&(i, _)| changed[i]) {
+            for j in 0..self.m {
+                self.vectors[j * n + i] = rim_vectors(l, j, self.m, self.radius, self.height, self.literal);
+            }
+        }
+        changed.iter().filter(|&&c| c).count()
     }
 }
 
@@ -168,17 +175,18 @@ mod tests {
     fn map_vectors_point_to_the_light_with_length_e() {
         // Light at (5, 0, 0), E = 2; component 0 of the lower rim at (1, 0, 0), R = 1:
         // Ll[0] = 2·(1, 0, 0). Upper rim at (1, 4, 0), H = 4: I − Pu = (4, −4, 0) → 2·(1, −1, 0)/√2.
-        let m = LightMap::build(light(Vec3::new(5.0, 0.0, 0.0), 2.0), 8, 1.0, 4.0, false);
-        assert!((m.lower[0] - Vec3::new(2.0, 0.0, 0.0)).length() < 1e-6);
+        let [upper, lower] = rim_vectors(&light(Vec3::new(5.0, 0.0, 0.0), 2.0), 0, 8, 1.0, 4.0, false);
+        assert!((lower - Vec3::new(2.0, 0.0, 0.0)).length() < 1e-6);
         let s = 2.0 / 2f32.sqrt();
-        assert!((m.upper[0] - Vec3::new(s, -s, 0.0)).length() < 1e-6);
+        assert!((upper - Vec3::new(s, -s, 0.0)).length() < 1e-6);
     }
 
     #[test]
     fn light_on_a_rim_point_gives_zero_not_nan() {
-        let m = LightMap::build(light(Vec3::new(1.0, 0.0, 0.0), 1.0), 8, 1.0, 2.0, false);
-        assert_eq!(m.lower[0], Vec3::ZERO);
-        assert!(m.upper.iter().chain(&m.lower).all(|v| v.is_finite()));
+        let mut maps = SupportMaps::new(8, 1.0, 2.0, false);
+        maps.update(&[light(Vec3::new(1.0, 0.0, 0.0), 1.0)]);
+        assert_eq!(maps.component(0)[0][1], Vec3::ZERO);
+        assert!((0..8).all(|j| maps.component(j)[0].iter().all(|v| v.is_finite())));
     }
 
     #[test]
@@ -207,6 +215,44 @@ mod tests {
         assert_eq!(maps.update(&ls), 1);
         ls.pop();
         assert_eq!(maps.update(&ls), 0);
-        assert_eq!(maps.lights.len(), 1);
+        assert_eq!(maps.lights().len(), 1);
+    }
+
+    /// Every light's vectors sit at their component and index, through rebuilds of one light,
+    /// lights added and removed: always what `rim_vectors` gives for the lights held.
+    #[test]
+    fn vectors_follow_their_lights_through_updates() {
+        let m = 12;
+        let mut maps = SupportMaps::new(m, 0.7, 1.9, false);
+        let at = |k: f32| light(Vec3::new(3.0 * k.cos(), 1.0 + k, 3.0 * k.sin()), 0.5 + 0.1 * k);
+        let check = |maps: &SupportMaps, ls: &[ShadeLight]| {
+            assert_eq!(maps.lights(), ls);
+            for j in 0..m {
+                let got = maps.component(j);
+                assert_eq!(got.len(), ls.len());
+                for (i, l) in ls.iter().enumerate() {
+                    assert_eq!(got[i], rim_vectors(l, j, m, 0.7, 1.9, false), "light {i}, component {j}");
+                }
+            }
+        };
+        let mut ls = vec![at(0.0), at(1.0)];
+        assert_eq!(maps.update(&ls), 2);
+        check(&maps, &ls);
+        ls.push(at(2.0));
+        ls.push(at(3.0));
+        assert_eq!(maps.update(&ls), 2);
+        check(&maps, &ls);
+        ls[1] = at(5.0);
+        assert_eq!(maps.update(&ls), 1);
+        check(&maps, &ls);
+        ls.truncate(1);
+        assert_eq!(maps.update(&ls), 0);
+        check(&maps, &ls);
+        ls.clear();
+        assert_eq!(maps.update(&ls), 0);
+        check(&maps, &ls);
+        ls.push(at(4.0));
+        assert_eq!(maps.update(&ls), 1);
+        check(&maps, &ls);
     }
 }
