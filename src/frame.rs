@@ -410,9 +410,12 @@ impl Renderer {
             .par_iter_mut()
             .zip(buckets)
             .enumerate()
-            .map_init(StripBuffer::default, |buf: &mut StripBuffer, (s, (bytes, order))| {
-                pass.run(avx2, (s * STRIP) as u32, &order, buf, bytes)
-            })
+            // A buffer and drawers for each of rayon's jobs, reused by its strips (the drawers'
+            // scratch, zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
+            .map_init(
+                || (StripBuffer::default(), Drawers::new(&opts)),
+                |(buf, drawers), (s, (bytes, order))| pass.run(avx2, (s * STRIP) as u32, &order, (buf, drawers), bytes),
+            )
             .collect();
         let copy = copy_strips(packed, out.data_mut(), w);
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
@@ -441,7 +444,7 @@ impl Renderer {
                 let (x0, x1) = draws[i].billboard.cols;
                 let mut layer = StripBuffer::default();
                 layer.reset((x1 - x0) as usize, h);
-                draw_strip(&proj, draws, shaders, &[i], x0, &mut layer, &options);
+                draw_strip(&proj, draws, shaders, &[i], x0, (&mut layer, &mut Drawers::new(&options)), &options);
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
                 blit_rows(&mut pm, &layer.pixels, layer.width, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
@@ -826,12 +829,19 @@ impl StripPass<'_> {
     /// cleared, drawn, filled with the background and packed into its bytes `out` (row-major,
     /// which `copy_strips` then copies into the pixmap), each in its AVX2 clone when `avx2`;
     /// returns the nanoseconds of each stage.
-    fn run(&self, avx2: bool, x0: u32, order: &[usize], buf: &mut StripBuffer, out: &mut Vec<[u8; 4]>) -> [u64; 4] {
+    fn run(
+        &self,
+        avx2: bool,
+        x0: u32,
+        order: &[usize],
+        (buf, drawers): (&mut StripBuffer, &mut Drawers),
+        out: &mut Vec<[u8; 4]>,
+    ) -> [u64; 4] {
         let (w, h) = (self.proj.width as usize, self.proj.height as usize);
         let t0 = Instant::now();
         reset_dispatched(avx2, buf, STRIP.min(w - x0 as usize), h);
         let t1 = Instant::now();
-        draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, buf, self.opts);
+        draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, (buf, drawers), self.opts);
         let t2 = Instant::now();
         fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, (&buf.opaque, h.div_ceil(64)), &buf.drawn);
         let t3 = Instant::now();
@@ -850,7 +860,7 @@ crate::avx2_dispatch! {
         shaders: &[SpriteShader],
         order: &[usize],
         x0: u32,
-        strip: &mut StripBuffer,
+        strip: (&mut StripBuffer, &mut Drawers),
         opts: &RenderOptions,
     ) = draw_strip;
 }
@@ -878,7 +888,8 @@ crate::avx2_dispatch! {
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
-/// at column `x0`, where they overlap it.
+/// at column `x0`, where they overlap it, with drawers `d` (made for `opts`; their scratch
+/// carries nothing from one column to the next).
 #[inline(always)]
 fn draw_strip(
     proj: &Projection,
@@ -886,11 +897,11 @@ fn draw_strip(
     shaders: &[SpriteShader],
     order: &[usize],
     x0: u32,
-    strip: &mut StripBuffer,
+    (strip, d): (&mut StripBuffer, &mut Drawers),
     opts: &RenderOptions,
 ) {
     let x1 = x0 + strip.width as u32;
-    let mut d = Drawers::new(opts);
+    debug_assert!(d.cylinder.occlusion == opts.occlusion && d.cylinder.spans == opts.spans);
     for &i in order {
         let (sprite, shader) = (&draws[i], &shaders[i]);
         let (a, b) = sprite.billboard.cols;
