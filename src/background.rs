@@ -293,15 +293,15 @@ impl<'a> Background<'a> {
             // Column i's rows, `n` pixels apart.
             let column = &mut strip[i..];
             let bits = &opaque[i * words..(i + 1) * words];
-            // A sky column that sprites cover entirely needs nothing (not even the blend).
-            if rowbits::all_set(bits, 0, split) {
-                continue;
-            }
+            // A sky column that sprites cover entirely needs nothing (not even the blend); the
+            // others, the panorama rows from their first open row to their last.
+            let Some(top) = rowbits::first_clear(bits, 0, split) else { continue };
+            let bottom = rowbits::last_clear(bits, 0, split).unwrap_or(top) + 1;
             match self.panorama {
                 Some(p) => {
                     // The panorama rows the column samples, blended across its two texel
                     // columns once (the panorama is magnified: rows are shared by pixels).
-                    let Some(first) = pano.blend_rows(p, split, &mut blended) else { continue };
+                    let Some(first) = pano.blend_rows(p, top..bottom, &mut blended) else { continue };
                     blend_pairs(&blended, &mut pairs);
                     // Runs of rows: their pairs and fractions in one plain loop (vectorised),
                     // then the lerps and the compositing a pixel at a time.
@@ -348,12 +348,20 @@ impl<'a> Background<'a> {
         }
         let dirs: Vec<[f32; 2]> = cols.iter().map(|c| c.1).collect();
         let mut taps = Taps::default();
+        // The open pixels of each row as bits of the strip's columns (column i: bit i), made
+        // for 64 rows at a time from the columns' words: tested pixel by pixel, the rows took
+        // two tests a pixel.
+        assert!(n <= 64, "a strip of at most 64 columns");
+        let mut open_rows = [0u64; 64];
         for row in split..h {
             let (z, level) = (self.row_depth[row], self.row_level[row] as usize);
             let (word, bit) = (row / 64, row % 64);
-            let open = |i: usize| opaque[i * words + word] >> bit & 1 == 0;
+            if row == split || bit == 0 {
+                open_rows = row_masks(opaque, words, n, word);
+            }
+            let open = open_rows[bit];
             let Some(g) = self.ground else {
-                for i in (0..n).filter(|&i| open(i)) {
+                for i in set_bits(open) {
                     under(&mut strip[row * n + i], self.ground_color);
                 }
                 continue;
@@ -362,11 +370,12 @@ impl<'a> Background<'a> {
             // arithmetic vectorises), then the texels of the open pixels; nothing for a chunk
             // that sprites cover on this row.
             for (k, chunk) in dirs.chunks(TAPS).enumerate() {
-                if !(0..chunk.len()).any(|j| open(k * TAPS + j)) {
+                let bits = open >> (k * TAPS) & ((1 << TAPS) - 1);
+                if bits == 0 {
                     continue;
                 }
                 g.taps(level, self.eye_uv, z, chunk, &mut taps);
-                for j in (0..chunk.len()).filter(|&j| open(k * TAPS + j)) {
+                for j in set_bits(bits) {
                     under(&mut strip[row * n + k * TAPS + j], g.tap(level, &taps, j));
                 }
             }
@@ -383,6 +392,34 @@ impl<'a> Background<'a> {
         let tile = self.ground.map_or(1.0, |g| g.tile as f64);
         (pano, [(dir.x / tile) as f32, (dir.y / tile) as f32], horiz)
     }
+}
+
+/// For each of the 64 rows of word `word` of the columns' opaque bits
+/// (column i's words at `opaque[i * words..]`), the bits of the `n` columns whose pixel on
+/// that row is not opaque (column i: bit i).
+#[inline(always)]
+fn row_masks(opaque: &[u64], words: usize, n: usize, word: usize) -> [u64; 64] {
+    let mut rows = [0u64; 64];
+    for i in 0..n {
+        let clear = !opaque[i * words + word];
+        // One plain loop over the rows, which vectorises (variable shifts).
+        for (r, m) in rows.iter_mut().enumerate() {
+            *m |= (clear >> r & 1) << i;
+        }
+    }
+    rows
+}
+
+/// The indices of the set bits of `bits`, lowest first.
+#[inline(always)]
+fn set_bits(mut bits: u64) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        let i = bits.trailing_zeros() as usize;
+        (bits != 0).then(|| {
+            bits &= bits - 1;
+            i
+        })
+    })
 }
 
 /// Composites colour `c` (opaque; its fourth lane is ignored) under pixel `p`, in glam's
@@ -507,17 +544,17 @@ impl PanoColumn {
         self.y0 + self.dy * row as u32 as f32
     }
 
-    /// Fills `out` with the panorama rows that screen rows 0..rows sample and the row below
+    /// Fills `out` with the panorama rows that screen rows `rows` sample and the row below
     /// each (the last row repeated below the image's last), blended across the column's two
     /// texel columns exactly as `at` blends them; returns the first of those rows.
     #[inline(always)]
-    fn blend_rows(&self, pano: &Panorama, rows: usize, out: &mut Vec<Vec4>) -> Option<usize> {
-        if rows == 0 {
+    fn blend_rows(&self, pano: &Panorama, rows: std::ops::Range<usize>, out: &mut Vec<Vec4>) -> Option<usize> {
+        if rows.is_empty() {
             return None;
         }
         let h = pano.height;
         // v is linear in the row, so the ends bound the rows sampled.
-        let (a, b) = (self.y(pano, 0) as usize, self.y(pano, rows - 1) as usize);
+        let (a, b) = (self.y(pano, rows.start) as usize, self.y(pano, rows.end - 1) as usize);
         let (lo, hi) = (a.min(b), a.max(b) + 1);
         // The two texel columns' rows lo..=hi (the last clamped to the image) as slices, so
         // that the loop is a plain zip over them (an inclusive range's iterator compiled to a
@@ -594,6 +631,23 @@ mod tests {
         assert!((Panorama::u_of_yaw(std::f64::consts::PI) - 0.0).abs() < 1e-12);
     }
 
+    proptest::proptest! {
+        /// Each row's mask has bit i exactly where column i's pixel on that row is not opaque,
+        /// and `set_bits` gives those columns in order.
+        #[test]
+        fn row_masks_are_the_open_pixels(
+            opaque in proptest::collection::vec(proptest::prelude::any::<u64>(), 64 * 3),
+            n in 1usize..=64,
+            word in 0usize..3,
+        ) {
+            let rows = row_masks(&opaque, 3, n, word);
+            for (r, &m) in rows.iter().enumerate() {
+                let want: Vec<usize> = (0..n).filter(|&i| opaque[i * 3 + word] >> r & 1 == 0).collect();
+                proptest::prop_assert_eq!(set_bits(m).collect::<Vec<_>>(), want, "row {}", r);
+            }
+        }
+    }
+
     #[test]
     fn blended_rows_sample_exactly_as_bilinear() {
         // A random-ish panorama and the columns of a frame: every sky pixel the same bits.
@@ -610,20 +664,22 @@ mod tests {
         };
         let proj = cam.projection(40, 50);
         let mut blended = Vec::new();
-        for col in 0..40 {
+        // Every row, and (as a column partly covered by sprites takes them) rows 7..41 only.
+        for (col, rows) in (0..40).flat_map(|c| [(c, 0..50), (c, 7..41)]) {
             let dir = proj.column_dir(col);
             let slope = proj.column_slope(col);
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
-            let first = p.blend_rows(&pano, 50, &mut blended).unwrap();
+            let first = p.blend_rows(&pano, rows.clone(), &mut blended).unwrap();
             let mut pairs = Vec::new();
             blend_pairs(&blended, &mut pairs);
             let last = (pano.height - 1) as f32;
-            // In runs of 16 rows from row 0, 16, ... as the frame takes them.
+            // In runs of 16 rows from the first, as the frame takes them.
             let (mut at, mut frac) = ([0u32; 50], [0.0f32; 50]);
-            for (k, (a, f)) in at.chunks_mut(TAPS).zip(frac.chunks_mut(TAPS)).enumerate() {
-                p.pair_run(last, k * TAPS, first, (a, f));
+            for r0 in rows.clone().step_by(TAPS) {
+                let k = TAPS.min(rows.end - r0);
+                p.pair_run(last, r0, first, (&mut at[r0..r0 + k], &mut frac[r0..r0 + k]));
             }
-            for row in 0..50 {
+            for row in rows {
                 let c = p.blended(last, row, first, &blended);
                 assert_eq!(p.at(&pano, row), c.truncate().to_array(), "col {col} row {row}");
                 // The frame's form: a pair and a fraction from the vectorised run.
