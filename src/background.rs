@@ -267,7 +267,7 @@ impl<'a> Background<'a> {
         Background { proj: *proj, panorama, ground, ground_color, row_depth, row_level, eye_uv, horizon_row }
     }
 
-    /// Composites the background under a strip of columns starting at `x0`, stored
+    /// Composites the background under a strip of at most 64 columns starting at `x0`, stored
     /// row-major (`h` rows of the strip's width), whose opaque pixels are the set bits of
     /// `opaque` (`words` per column) and the rows of column `i` outside `drawn[i]` are still
     /// transparent (the sky writes them without reading them; in the ground, a test a pixel
