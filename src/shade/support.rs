@@ -127,7 +127,6 @@ impl SupportMaps {
     /// lights changes). Returns how many lights' maps were (re)built.
     pub fn update(&mut self, lights: &[ShadeLight]) -> usize {
         let (old, n) = (self.lights.len(), lights.len());
-        let changed: Vec<bool> = (0..n).map(|i| self.lights.get(i) != Some(&lights[i])).collect();
         if n != old {
             // Re-laid out at the new stride, the kept lights' vectors copied.
             let (mut vectors, kept) = (vec![[Vec3::ZERO; 2]; self.m * n], old.min(n));
@@ -136,13 +135,19 @@ impl SupportMaps {
             }
             self.vectors = vectors;
         }
-        self.lights = lights.to_vec();
-        for (i, l) in lights.iter().enumerate().filter(|&(i, _)| changed[i]) {
+        let mut built = 0;
+        for (i, l) in lights.iter().enumerate() {
+            if self.lights.get(i) == Some(l) {
+                continue;
+            }
             for j in 0..self.m {
                 self.vectors[j * n + i] = rim_vectors(l, j, self.m, self.radius, self.height, self.literal);
             }
+            built += 1;
         }
-        changed.iter().filter(|&&c| c).count()
+        self.lights.clear();
+        self.lights.extend_from_slice(lights);
+        built
     }
 }
 
