@@ -403,7 +403,7 @@ impl Renderer {
         let (draws, shaders) = self.plan(scene, kept, &views);
         let buckets = strip_buckets(&draws, w);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
-        let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg, opts: &opts };
+        let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg };
         let avx2 = opts.avx2 && crate::simd::avx2_available();
         packed.resize_with(buckets.len(), Vec::new);
         let times: Vec<[u64; 4]> = packed
@@ -444,7 +444,7 @@ impl Renderer {
                 let (x0, x1) = draws[i].billboard.cols;
                 let mut layer = StripBuffer::default();
                 layer.reset((x1 - x0) as usize, h);
-                draw_strip(&proj, draws, shaders, &[i], x0, (&mut layer, &mut Drawers::new(&options)), &options);
+                draw_strip(&proj, draws, shaders, &[i], x0, (&mut layer, &mut Drawers::new(&options)));
                 let Some(mut pm) = Pixmap::new(x1 - x0, proj.height) else { continue };
                 blit_rows(&mut pm, &layer.pixels, layer.width, 0);
                 let paint = tiny_skia::PixmapPaint { quality: tiny_skia::FilterQuality::Nearest, ..Default::default() };
@@ -821,7 +821,6 @@ struct StripPass<'a> {
     draws: &'a [DrawSprite<'a>],
     shaders: &'a [SpriteShader<'a>],
     bg: &'a Background<'a>,
-    opts: &'a RenderOptions,
 }
 
 impl StripPass<'_> {
@@ -841,7 +840,7 @@ impl StripPass<'_> {
         let t0 = Instant::now();
         reset_dispatched(avx2, buf, STRIP.min(w - x0 as usize), h);
         let t1 = Instant::now();
-        draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, (buf, drawers), self.opts);
+        draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, (buf, drawers));
         let t2 = Instant::now();
         fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, (&buf.opaque, h.div_ceil(64)), &buf.drawn);
         let t3 = Instant::now();
@@ -853,7 +852,6 @@ impl StripPass<'_> {
 
 crate::avx2_dispatch! {
     /// `draw_strip`, in the AVX2 clone when asked.
-    #[allow(clippy::too_many_arguments)]
     fn draw_strip_dispatched(
         proj: &Projection,
         draws: &[DrawSprite],
@@ -861,7 +859,6 @@ crate::avx2_dispatch! {
         order: &[usize],
         x0: u32,
         strip: (&mut StripBuffer, &mut Drawers),
-        opts: &RenderOptions,
     ) = draw_strip;
 }
 
@@ -888,8 +885,8 @@ crate::avx2_dispatch! {
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
-/// at column `x0`, where they overlap it, with drawers `d` (made for `opts`; their scratch
-/// carries nothing from one column to the next).
+/// at column `x0`, where they overlap it, with drawers `d` (made for the frame's options, which
+/// they carry; their scratch carries nothing from one column to the next).
 #[inline(always)]
 fn draw_strip(
     proj: &Projection,
@@ -898,10 +895,8 @@ fn draw_strip(
     order: &[usize],
     x0: u32,
     (strip, d): (&mut StripBuffer, &mut Drawers),
-    opts: &RenderOptions,
 ) {
     let x1 = x0 + strip.width as u32;
-    debug_assert!(d.cylinder.occlusion == opts.occlusion && d.cylinder.spans == opts.spans);
     for &i in order {
         let (sprite, shader) = (&draws[i], &shaders[i]);
         let (a, b) = sprite.billboard.cols;
