@@ -337,7 +337,7 @@ impl<'a> Background<'a> {
         let cols: Vec<(PanoColumn, [f32; 2], f64)> = (0..n as u32).map(|i| self.column_setup(x0 + i)).collect();
         // The sky column by column: each screen column walks down one pair of panorama columns
         // (stored column-major) and down its own column of the strip (`n` pixels a row).
-        let (mut blended, mut pairs) = (Vec::new(), Vec::new());
+        let mut pairs = Vec::new();
         for (i, (pano, _, horiz)) in cols.iter().enumerate() {
             // Column i's rows, `n` pixels apart.
             let column = &mut strip[i..];
@@ -350,8 +350,8 @@ impl<'a> Background<'a> {
                 Some(p) => {
                     // The panorama rows the column samples, blended across its two texel
                     // columns once (the panorama is magnified: rows are shared by pixels).
-                    let Some(first) = pano.blend_rows(p, top..bottom, &mut blended) else { continue };
-                    blend_pairs(&blended, &mut pairs);
+                    let Some((first, n_pairs)) = pano.pair_rows(p, top..bottom, &mut pairs) else { continue };
+                    let pairs = &pairs[..n_pairs];
                     // Runs of rows: their pairs and fractions in one plain loop (vectorised),
                     // then the lerps and the compositing a pixel at a time.
                     let last = (p.height - 1) as f32;
@@ -361,14 +361,17 @@ impl<'a> Background<'a> {
                         for r0 in (a..b).step_by(TAPS) {
                             let k = TAPS.min(b - r0);
                             pano.pair_run(last, r0, first, (&mut at[..k], &mut frac[..k]));
-                            let samples = (r0..r0 + k).zip(&at).zip(&frac).map(|((r, &i), &f)| {
+                            let samples = at[..k].iter().zip(&frac[..k]).map(|(&i, &f)| {
                                 let [top, d] = pairs[i as usize];
-                                (r, (top + d * f) * (1.0 / 255.0))
+                                (top + d * f) * (1.0 / 255.0)
                             });
+                            // The run's pixels, `n` apart, by a stepping iterator (one bound
+                            // check a run, not a multiply and a check a pixel).
+                            let pixels = column[r0 * n..].iter_mut().step_by(n).zip(samples);
                             if undrawn(r0..r0 + k, (lo, hi)) {
-                                samples.for_each(|(r, c)| column[r * n] = opaque_colour(c));
+                                pixels.for_each(|(p, c)| *p = opaque_colour(c));
                             } else {
-                                samples.for_each(|(r, c)| under(&mut column[r * n], c));
+                                pixels.for_each(|(p, c)| under(p, c));
                             }
                         }
                     }
@@ -548,14 +551,6 @@ fn atan_nonneg(x: f32) -> f32 {
     }
 }
 
-/// Each blended row with the difference to the next (`blended[i + 1] − blended[i]`, the value
-/// `PanoColumn::blended` computes for its lerp), so that a pixel's sample is one load of a pair.
-#[inline(always)]
-fn blend_pairs(blended: &[Vec4], out: &mut Vec<[Vec4; 2]>) {
-    out.clear();
-    out.extend(blended.windows(2).map(|w| [w[0], w[1] - w[0]]));
-}
-
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
 struct PanoColumn {
     c0: usize,
@@ -596,8 +591,9 @@ impl PanoColumn {
 
     /// Fills `out` with the panorama rows that screen rows `rows` sample and the row below
     /// each (the last row repeated below the image's last), blended across the column's two
-    /// texel columns exactly as `at` blends them; returns the first of those rows.
-    #[inline(always)]
+    /// texel columns exactly as `at` blends them; returns the first of those rows. The
+    /// reference for `pair_rows`, which the frame uses.
+    #[cfg(test)]
     fn blend_rows(&self, pano: &Panorama, rows: std::ops::Range<usize>, out: &mut Vec<Vec4>) -> Option<usize> {
         if rows.is_empty() {
             return None;
@@ -621,6 +617,53 @@ impl PanoColumn {
         Some(lo)
     }
 
+    /// The rows `blend_rows` blends, as pairs: each blended row and its difference to the
+    /// next (the value `blended` computes for its lerp), so that a pixel's sample is one load
+    /// of a pair. Fills `out[..n]` (grown when shorter; what lies past `n` is stale) and
+    /// returns the first row and `n`. One pass, each row blended once and carried to the next
+    /// pair in registers: blending into a buffer and pairing it after took two passes, the
+    /// first in a `Vec::extend` that was not inlined into the AVX2 clone.
+    #[inline(always)]
+    fn pair_rows(
+        &self,
+        pano: &Panorama,
+        rows: std::ops::Range<usize>,
+        out: &mut Vec<[Vec4; 2]>,
+    ) -> Option<(usize, usize)> {
+        if rows.is_empty() {
+            return None;
+        }
+        let h = pano.height;
+        // v is linear in the row, so the ends bound the rows sampled.
+        let (a, b) = (self.y(pano, rows.start) as usize, self.y(pano, rows.end - 1) as usize);
+        let (lo, hi) = (a.min(b), a.max(b) + 1);
+        // Blended rows lo..=hi: the image's rows lo..end, then its last repeated (hi ≤ h).
+        let (c0, c1) = (&pano.texels[self.c0 * h..][..h], &pano.texels[self.c1 * h..][..h]);
+        let end = hi.min(h - 1) + 1;
+        let n = hi - lo;
+        if out.len() < n {
+            out.resize(n, [Vec4::ZERO; 2]);
+        }
+        let fu = self.fu;
+        let blend = |a: &[u8; 4], b: &[u8; 4]| {
+            Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * fu))
+        };
+        // Pairs of two image rows, then those of the last with its repeat.
+        let both = end - 1 - lo;
+        let mut prev = blend(&c0[lo], &c1[lo]);
+        for ((o, a), b) in out[..both].iter_mut().zip(&c0[lo + 1..end]).zip(&c1[lo + 1..end]) {
+            let next = blend(a, b);
+            *o = [prev, next - prev];
+            prev = next;
+        }
+        // The difference of the last row to its repeat: +0, what `last − last` gives for the
+        // panorama's finite values.
+        for o in &mut out[both..n] {
+            *o = [prev, Vec4::ZERO];
+        }
+        Some((lo, n))
+    }
+
     /// `at` for screen row `row`, from the rows `blend_rows` blended (`first` the first of
     /// them) out of a panorama `last + 1` rows high, in four lanes (one vector operation
     /// each; the fourth lane is ignored).
@@ -636,7 +679,7 @@ impl PanoColumn {
     }
 
     /// For rows `r0..` (as many as `at` holds), what `blended` computes before its lerp: the
-    /// index of the row pair (into `blend_pairs`' output: the blended row at `first` + index
+    /// index of the row pair (into `pair_rows`' output: the blended row at `first` + index
     /// and the difference to the next) and the fraction between them, in one plain loop that
     /// vectorises (the row through i32, which gives u32's float for any row).
     #[inline(always)]
@@ -720,8 +763,15 @@ mod tests {
             let slope = proj.column_slope(col);
             let p = PanoColumn::new(Some(&pano), &proj, dir, (1.0 + slope * slope).sqrt());
             let first = p.blend_rows(&pano, rows.clone(), &mut blended).unwrap();
-            let mut pairs = Vec::new();
-            blend_pairs(&blended, &mut pairs);
+            // The frame's pairs, in a buffer longer than needed (as a column after a longer
+            // one leaves it): every pair is the blended row and its difference to the next.
+            let mut pairs = vec![[Vec4::splat(f32::NAN); 2]; 80];
+            let (first_pair, n) = p.pair_rows(&pano, rows.clone(), &mut pairs).unwrap();
+            assert_eq!((first_pair, n), (first, blended.len() - 1));
+            for (i, w) in blended.windows(2).enumerate() {
+                let bits = |v: [Vec4; 2]| v.map(|v| v.to_array().map(f32::to_bits));
+                assert_eq!(bits(pairs[i]), bits([w[0], w[1] - w[0]]), "col {col} pair {i}");
+            }
             let last = (pano.height - 1) as f32;
             // In runs of 16 rows from the first, as the frame takes them.
             let (mut at, mut frac) = ([0u32; 50], [0.0f32; 50]);
