@@ -179,8 +179,11 @@ impl Window {
     fn composite(&mut self, m: usize, (accum, stride): (&mut [[f32; 4]], usize), y0: usize) -> u64 {
         let a = self.texels[3].as_flattened();
         let pixels = self.at[..m].iter().zip(&self.encoded).zip(a);
+        // The window's rows from its first (the window's row y0, kept on the stack, was
+        // loaded and added again for every pixel).
+        let window = &mut accum[y0 * stride..];
         for (((&i, colour), &a), alpha) in pixels.zip(&mut self.alpha) {
-            let px = &mut accum[(y0 + i as usize) * stride];
+            let px = &mut window[i as usize * stride];
             // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
             // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
             let p = Vec4::from_array(*px);
