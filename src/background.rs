@@ -589,24 +589,35 @@ impl PanoColumn {
         self.y0 + self.dy * row as u32 as f32
     }
 
+    /// The panorama rows `[lo, hi]` that screen rows `rows` sample with the row below each
+    /// (`hi` is at most the image's height: one past its last row), or `None` for no rows.
+    #[inline(always)]
+    fn sampled_rows(&self, pano: &Panorama, rows: std::ops::Range<usize>) -> Option<(usize, usize)> {
+        if rows.is_empty() {
+            return None;
+        }
+        // v is linear in the row, so the ends bound the rows sampled.
+        let (a, b) = (self.y(pano, rows.start) as usize, self.y(pano, rows.end - 1) as usize);
+        Some((a.min(b), a.max(b) + 1))
+    }
+
+    /// The column's two texel columns, whole, as slices (so that loops over them are plain
+    /// zips: an inclusive range's iterator compiled to a loop that did not vectorise), and
+    /// the end of the image's rows up to `hi` (`hi` clamped to the last row, plus one).
+    #[inline(always)]
+    fn texel_columns<'p>(&self, pano: &'p Panorama, hi: usize) -> (&'p [[u8; 4]], &'p [[u8; 4]], usize) {
+        let h = pano.height;
+        (&pano.texels[self.c0 * h..][..h], &pano.texels[self.c1 * h..][..h], hi.min(h - 1) + 1)
+    }
+
     /// Fills `out` with the panorama rows that screen rows `rows` sample and the row below
     /// each (the last row repeated below the image's last), blended across the column's two
     /// texel columns exactly as `at` blends them; returns the first of those rows. The
     /// reference for `pair_rows`, which the frame uses.
     #[cfg(test)]
     fn blend_rows(&self, pano: &Panorama, rows: std::ops::Range<usize>, out: &mut Vec<Vec4>) -> Option<usize> {
-        if rows.is_empty() {
-            return None;
-        }
-        let h = pano.height;
-        // v is linear in the row, so the ends bound the rows sampled.
-        let (a, b) = (self.y(pano, rows.start) as usize, self.y(pano, rows.end - 1) as usize);
-        let (lo, hi) = (a.min(b), a.max(b) + 1);
-        // The two texel columns' rows lo..=hi (the last clamped to the image) as slices, so
-        // that the loop is a plain zip over them (an inclusive range's iterator compiled to a
-        // loop that did not vectorise).
-        let (c0, c1) = (&pano.texels[self.c0 * h..][..h], &pano.texels[self.c1 * h..][..h]);
-        let end = hi.min(h - 1) + 1;
+        let (lo, hi) = self.sampled_rows(pano, rows)?;
+        let (c0, c1, end) = self.texel_columns(pano, hi);
         out.clear();
         out.extend(c0[lo..end].iter().zip(&c1[lo..end]).map(|(a, b)| {
             Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu))
@@ -630,16 +641,9 @@ impl PanoColumn {
         rows: std::ops::Range<usize>,
         out: &mut Vec<[Vec4; 2]>,
     ) -> Option<(usize, usize)> {
-        if rows.is_empty() {
-            return None;
-        }
-        let h = pano.height;
-        // v is linear in the row, so the ends bound the rows sampled.
-        let (a, b) = (self.y(pano, rows.start) as usize, self.y(pano, rows.end - 1) as usize);
-        let (lo, hi) = (a.min(b), a.max(b) + 1);
+        let (lo, hi) = self.sampled_rows(pano, rows)?;
         // Blended rows lo..=hi: the image's rows lo..end, then its last repeated (hi ≤ h).
-        let (c0, c1) = (&pano.texels[self.c0 * h..][..h], &pano.texels[self.c1 * h..][..h]);
-        let end = hi.min(h - 1) + 1;
+        let (c0, c1, end) = self.texel_columns(pano, hi);
         let n = hi - lo;
         if out.len() < n {
             out.resize(n, [Vec4::ZERO; 2]);
