@@ -398,15 +398,17 @@ impl<'a> Background<'a> {
                 }
             }
         }
-        let mut dirs = vec![Dirs::default(); n.div_ceil(TAPS)];
-        for (i, c) in cols.iter().enumerate() {
-            (dirs[i / TAPS].x[i % TAPS], dirs[i / TAPS].y[i % TAPS]) = (c.1[0], c.1[1]);
-        }
-        let mut taps = Taps::default();
         // The open pixels of each row as bits of the strip's columns (column i: bit i), made
         // for 64 rows at a time from the columns' words: tested pixel by pixel, the rows took
         // two tests a pixel.
         assert!(n <= 64, "a strip of at most 64 columns");
+        // The columns' ground directions, in a fixed array (no allocation a strip).
+        let mut all_dirs = [Dirs::default(); 64 / TAPS];
+        for (i, c) in cols.iter().enumerate() {
+            (all_dirs[i / TAPS].x[i % TAPS], all_dirs[i / TAPS].y[i % TAPS]) = (c.1[0], c.1[1]);
+        }
+        let dirs = &all_dirs[..n.div_ceil(TAPS)];
+        let mut taps = Taps::default();
         let mut open_rows = [0u64; 64];
         for row in split..h {
             let (z, level) = (self.row_depth[row], self.row_level[row] as usize);
