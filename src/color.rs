@@ -54,7 +54,9 @@ fn pack_with(t: &[f32; 256], cells: &[u8], p: [f32; 4]) -> u32 {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
         // A cell is narrower than the smallest step between decoded bytes: the nearest byte
         // is the cell's or the next (ties go down).
-        let k = cells[(v * CELLS as f32) as usize] as usize;
+        // v·CELLS is in [0, CELLS]: the float floor is the cast's truncation, in fewer
+        // instructions than a saturating cast to usize.
+        let k = cells[crate::num::floor_index(v * CELLS as f32, CELLS as f32) as usize] as usize;
         if k < 255 && v - t[k] > t[k + 1] - v {
             k as u32 + 1
         } else {
@@ -142,6 +144,19 @@ mod pack_tests {
     }
 
     #[test]
+    fn to_u8_is_the_saturating_cast_of_the_rounded_value() {
+        // The reading it replaced: (v·255 + ½) clamped to [0, 255], truncated by `as u8`.
+        let old = |v: f32| (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
+        for k in -70_000..=330_000 {
+            let v = k as f32 / 256_000.0;
+            assert_eq!(to_u8(v), old(v), "v = {v}");
+        }
+        for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0, 1.0, 2.5e9] {
+            assert_eq!(to_u8(v), old(v), "v = {v}");
+        }
+    }
+
+    #[test]
     fn packing_picks_the_nearest_byte() {
         // Between decoded bytes 100 and 101: just below the midpoint goes to 100, above to 101.
         let t = srgb8_to_linear_table();
@@ -178,7 +193,9 @@ pub fn encode_fast(l: f32) -> f32 {
 /// 0..1 to a byte, rounding to nearest; NaN gives 0.
 #[inline]
 pub fn to_u8(v: f32) -> u8 {
-    (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+    // The clamped value's floor, as `(…).clamp(0.0, 255.0) as u8` truncates it, without the
+    // saturating cast's extra instructions.
+    crate::num::floor_index(v * 255.0 + 0.5, 255.0) as u8
 }
 
 /// Each channel of a pixel, 0..1, to a byte: the nearest, ties to even (`to_u8` rounds them
