@@ -48,6 +48,11 @@ add stress-anew - assets/scenes/stress.toml --no-morph-cache
 for s in bench-1000 forest stress; do
   add "$s-anew-nohidden" - "assets/scenes/$s.toml" --no-morph-cache --no-hidden-skip
 done
+# The orbit: every sprite turns by a few yaw steps a frame, so nearly every morph is fresh.
+for s in default forest bench-1000; do
+  add "$s-orbit" - "assets/scenes/$s.toml" --path orbit
+  add "$s-orbit-nearest" - "assets/scenes/$s.toml" --path orbit --no-morph
+done
 for s in bench-1000 forest; do
   add "$s-morph-min0" - "assets/scenes/$s.toml" --hidden-min-texels 0
   add "$s-morph-min16k" - "assets/scenes/$s.toml" --hidden-min-texels 16384
@@ -87,6 +92,15 @@ echo "|---|---|---|---|---|---|"
 for s in default forest bench-1000; do
   n=$(med "$s-nearest" 1)
   echo "| $s | $(med "$s-morph" 3) / $(med "$s-morph" 4) / $(med "$s-morph" 5) | $(med "$s-morph" 1) / $(med "$s-morph" 2) | $(med "$s-anew" 1) | $n | $(awk -v n="$n" 'BEGIN { printf "%.0f", 1000 / n }') |"
+done
+
+echo
+echo "| orbit (--path orbit) | ms morphing (median / p95) | views and morphs stage (median ms) | ms nearest (--no-morph) | morphing / nearest |"
+echo "|---|---|---|---|---|"
+for s in default forest bench-1000; do
+  m=$(med "$s-orbit" 1)
+  n=$(med "$s-orbit-nearest" 1)
+  echo "| $s | $m / $(med "$s-orbit" 2) | $(med "$s-orbit" 6) | $n | $(ratio "$m" "$n") |"
 done
 
 base=$(med bench-1000-nearest 1)
