@@ -549,6 +549,11 @@ struct Sample {
     n: [f32; 3],
 }
 
+impl Sample {
+    /// An unused slot.
+    const CLEAR: Sample = Sample { col: 0, a: 0.0, b: 0.0, dens: 0.0, m: 0.0, d: 0.0, c: [0.0; 3], n: [0.0; 3] };
+}
+
 /// Steepest depth slope (texel widths per texel) taken from a normal: a surface seen edge-on.
 const MAX_NORMAL_SLOPE: f32 = 32.0;
 
@@ -564,9 +569,10 @@ struct RowWarp<'a> {
     axes: [f32; 4],
     half: f32,
     scale: f32,
-    samples: Vec<Sample>,
-    /// The covered texels of each row of the current block.
-    rows: Vec<Vec<Sample>>,
+    /// The covered texels of each row of the current block: row k's first `counts[k]` of
+    /// the `w` slots from `k·w`.
+    block: Vec<Sample>,
+    counts: [usize; BLOCK],
     frags: Vec<Fragment>,
     count: Vec<u8>,
     /// The running fragment (of texel `cur_j`, `usize::MAX` when none).
@@ -600,8 +606,8 @@ impl<'a> RowWarp<'a> {
             },
             half: w as f32 / 2.0,
             scale,
-            samples: Vec::with_capacity(w),
-            rows: (0..BLOCK).map(|_| Vec::with_capacity(w)).collect(),
+            block: vec![Sample::CLEAR; BLOCK * w],
+            counts: [0; BLOCK],
             frags: vec![Fragment::default(); w * FRAGMENTS],
             count: vec![0; w],
             cur: Fragment::default(),
@@ -639,52 +645,55 @@ impl<'a> RowWarp<'a> {
     /// each column's part of the block contiguously.
     fn load_block(&mut self, r0: usize, rows: usize) {
         let (v, w, h) = (self.view, self.view.width, self.view.height);
-        for list in self.rows.iter_mut().take(rows) {
-            list.clear();
-        }
+        self.counts = [0; BLOCK];
         for c in 0..w {
             let Some(sp) = v.spans[c] else { continue };
             let k0 = (sp.y1 as usize).max(r0) - r0;
             let k1 = (sp.y2 as usize + 1).min(r0 + rows).saturating_sub(r0);
-            for k in k0..k1 {
-                let i = c * h + r0 + k;
-                let p = v.albedo[i];
+            if k0 >= k1 {
+                continue;
+            }
+            // The column's part of the block, sliced once (a bounds check a texel otherwise).
+            let base = c * h + r0;
+            let (albedo, depth) = (&v.albedo[base + k0..base + k1], &self.depth[base + k0..base + k1]);
+            for (k, (p, &d)) in (k0..k1).zip(albedo.iter().zip(depth)) {
                 if p[3] <= 0.0 {
                     continue;
                 }
-                let n = self.normal.map_or([0.0; 3], |nl| nl[i]);
-                self.rows[k].push(Sample {
+                let n = self.normal.map_or([0.0; 3], |nl| nl[base + k]);
+                // A row holds at most w texels, one a column.
+                let slot = k * w + self.counts[k];
+                self.counts[k] += 1;
+                self.block[slot] = Sample {
                     col: c,
                     a: c as f32,
                     b: c as f32 + p[3].min(1.0),
                     dens: 1.0,
                     m: 0.0,
-                    d: self.depth[i] * self.scale,
+                    d: d * self.scale,
                     c: [p[0], p[1], p[2]],
                     n,
-                });
+                };
             }
         }
     }
 
-    /// Takes the covered texels of row `k` of the current block and places the covered part
-    /// of the partly covered ones.
-    fn gather(&mut self, k: usize) {
-        std::mem::swap(&mut self.samples, &mut self.rows[k]);
+    /// Places the covered part of the partly covered texels of a row's covered texels.
+    fn gather(samples: &mut [Sample]) {
         // A partly covered texel is an edge of its row's coverage when its neighbours differ
         // (a silhouette crossing the row: the covered part is a solid piece on the side of
         // the more covered neighbour), or an edge along the row when they are alike (the
         // whole texel at density α). In between, both: with e = |α_left − α_right|, the piece
         // is α + (1 − α)(1 − e) long at density α / length.
         let mut prev_alpha = 0.0;
-        for j in 0..self.samples.len() {
-            let s = self.samples[j];
+        for j in 0..samples.len() {
+            let s = samples[j];
             let alpha = s.b - s.a;
             let left = prev_alpha;
             prev_alpha = alpha;
             if alpha < 1.0 {
-                let left = if j > 0 && self.samples[j - 1].col + 1 == s.col { left } else { 0.0 };
-                let right = self.samples.get(j + 1).filter(|q| q.col == s.col + 1).map_or(0.0, |q| q.b - q.a);
+                let left = if j > 0 && samples[j - 1].col + 1 == s.col { left } else { 0.0 };
+                let right = samples.get(j + 1).filter(|q| q.col == s.col + 1).map_or(0.0, |q| q.b - q.a);
                 let e = (left - right).abs().min(1.0);
                 let len = alpha + (1.0 - alpha) * (1.0 - e);
                 let c = s.col as f32;
@@ -695,11 +704,11 @@ impl<'a> RowWarp<'a> {
                 } else {
                     c + 0.5 - 0.5 * len
                 };
-                self.samples[j].a = a;
-                self.samples[j].b = a + len;
-                self.samples[j].dens = alpha / len;
+                samples[j].a = a;
+                samples[j].b = a + len;
+                samples[j].dens = alpha / len;
             }
-            self.samples[j].m = 0.5 * (self.samples[j].a + self.samples[j].b);
+            samples[j].m = 0.5 * (samples[j].a + samples[j].b);
         }
     }
 
@@ -710,16 +719,21 @@ impl<'a> RowWarp<'a> {
             self.count[c] = 0;
         }
         (self.lo, self.hi) = (self.count.len(), 0);
-        self.gather(k);
+        // The row's texels, out of the block while the row is warped (taken, not copied).
+        let w = self.count.len();
+        let mut block = std::mem::take(&mut self.block);
+        let samples = &mut block[k * w..k * w + self.counts[k]];
+        Self::gather(samples);
+        let samples = &*samples;
         self.empty.fill(0.0);
         let mut prev_xb = 0.0;
-        let n = self.samples.len();
+        let n = samples.len();
         // Depth slope from each texel to the next when they are joined (one surface).
         let mut to_next: Option<f32> = None;
         for j in 0..n {
-            let s = &self.samples[j];
+            let s = &samples[j];
             let from_prev = to_next;
-            to_next = self.samples.get(j + 1).and_then(|q| {
+            to_next = samples.get(j + 1).and_then(|q| {
                 (q.col == s.col + 1 && (s.d - q.d).abs() <= connect)
                     .then(|| ((q.d - s.d) / (q.m - s.m).max(1e-3)).clamp(-connect, connect))
             });
@@ -745,7 +759,7 @@ impl<'a> RowWarp<'a> {
             }
             let da = s.d - left * (s.m - s.a);
             let db = s.d + right * (s.b - s.m);
-            let gap = j > 0 && s.col > self.samples[j - 1].col + 1;
+            let gap = j > 0 && s.col > samples[j - 1].col + 1;
             let s = *s;
             let pa = self.warp(s.a, da);
             let pm = self.warp(s.m, s.d);
@@ -767,6 +781,7 @@ impl<'a> RowWarp<'a> {
         }
         self.flush();
         self.resolve();
+        self.block = block;
     }
 
     /// Records that this view sees empty space over the target interval [x0, x1).
@@ -891,62 +906,75 @@ impl<'a> RowWarp<'a> {
             return;
         }
         self.res.clear(lo, hi);
-        let mut order = [0usize; FRAGMENTS];
-        for j in lo..hi {
-            let n = self.count[j] as usize;
-            if n == 0 {
-                continue;
-            }
-            let frags = &self.frags[j * FRAGMENTS..j * FRAGMENTS + n];
-            let (mut cov, mut col, mut nrm, mut z) = (0.0f32, [0.0f32; 3], [0.0f32; 3], 0.0f32);
-            if n == 1 {
-                let f = &frags[0];
-                (cov, col, nrm, z) = (f.cov, f.c, f.n, f.z);
-            } else {
-                for (k, o) in order.iter_mut().enumerate().take(n) {
-                    *o = k;
+        // Zipped over the texels lo..hi: one bounds check a slice, not a layer and a texel.
+        let res = &mut self.res;
+        let texels = self.count[lo..hi]
+            .iter()
+            .zip(self.frags[lo * FRAGMENTS..hi * FRAGMENTS].chunks_exact(FRAGMENTS))
+            .zip(res.z[lo..hi].iter_mut().zip(&mut res.cov[lo..hi]))
+            .zip(res.col[lo..hi].iter_mut().zip(&mut res.nrm[lo..hi]));
+        for (((&n, frags), (rz, rcov)), (rcol, rnrm)) in texels {
+            let (cov, col, nrm, z) = match n {
+                0 => continue,
+                1 => {
+                    let f = &frags[0];
+                    (f.cov, f.c, f.n, f.z)
                 }
-                let depth = |k: usize| frags[k].z / frags[k].cov;
-                // Insertion sort by depth (stable: ties keep the order of arrival).
-                for i in 1..n {
-                    let mut k = i;
-                    while k > 0 && depth(order[k]) < depth(order[k - 1]) {
-                        order.swap(k, k - 1);
-                        k -= 1;
-                    }
-                }
-                for (i, &k) in order[..n].iter().enumerate() {
-                    let f = &frags[k];
-                    let span = (f.x1 - f.x0).max(1e-12);
-                    let hidden: f32 = order[..i]
-                        .iter()
-                        .map(|&q| {
-                            let g = &frags[q];
-                            let overlap = (g.x1.min(f.x1) - g.x0.max(f.x0)).max(0.0);
-                            overlap * g.cov / (g.x1 - g.x0).max(1e-12)
-                        })
-                        .sum();
-                    let visible = (1.0 - hidden / span).clamp(0.0, 1.0);
-                    if visible > 0.0 {
-                        cov += f.cov * visible;
-                        z += f.z * visible;
-                        for i in 0..3 {
-                            col[i] += f.c[i] * visible;
-                            nrm[i] += f.n[i] * visible;
-                        }
-                    }
-                }
-            }
+                _ => visible_sum(&frags[..n as usize]),
+            };
             if cov > 0.0 {
-                self.res.z[j] = z / cov;
-                self.res.cov[j] = cov.min(1.0);
-                let k = self.res.cov[j] / cov;
-                self.res.col[j] = [col[0] * k, col[1] * k, col[2] * k];
+                *rz = z / cov;
+                *rcov = cov.min(1.0);
+                let k = *rcov / cov;
+                *rcol = [col[0] * k, col[1] * k, col[2] * k];
                 // The coverage-weighted mean normal (its length kept, see `View::normal`).
-                self.res.nrm[j] = scale3(nrm, 1.0 / cov);
+                *rnrm = scale3(nrm, 1.0 / cov);
             }
         }
     }
+}
+
+/// Coverage, colour, normal and depth sums of a target texel's fragments (more than one):
+/// front to back, each counting only where no nearer one covers it (see `RowWarp::resolve`).
+#[inline(never)]
+fn visible_sum(frags: &[Fragment]) -> (f32, [f32; 3], [f32; 3], f32) {
+    let n = frags.len();
+    let (mut cov, mut col, mut nrm, mut z) = (0.0f32, [0.0f32; 3], [0.0f32; 3], 0.0f32);
+    let mut order = [0usize; FRAGMENTS];
+    for (k, o) in order.iter_mut().enumerate().take(n) {
+        *o = k;
+    }
+    let depth = |k: usize| frags[k].z / frags[k].cov;
+    // Insertion sort by depth (stable: ties keep the order of arrival).
+    for i in 1..n {
+        let mut k = i;
+        while k > 0 && depth(order[k]) < depth(order[k - 1]) {
+            order.swap(k, k - 1);
+            k -= 1;
+        }
+    }
+    for (i, &k) in order[..n].iter().enumerate() {
+        let f = &frags[k];
+        let span = (f.x1 - f.x0).max(1e-12);
+        let hidden: f32 = order[..i]
+            .iter()
+            .map(|&q| {
+                let g = &frags[q];
+                let overlap = (g.x1.min(f.x1) - g.x0.max(f.x0)).max(0.0);
+                overlap * g.cov / (g.x1 - g.x0).max(1e-12)
+            })
+            .sum();
+        let visible = (1.0 - hidden / span).clamp(0.0, 1.0);
+        if visible > 0.0 {
+            cov += f.cov * visible;
+            z += f.z * visible;
+            for i in 0..3 {
+                col[i] += f.c[i] * visible;
+                nrm[i] += f.n[i] * visible;
+            }
+        }
+    }
+    (cov, col, nrm, z)
 }
 
 /// One view's sample of a target texel: coverage, premultiplied colour, mean normal, depth,
