@@ -903,6 +903,8 @@ impl<'a> RowWarp<'a> {
     fn resolve(&mut self) {
         let (lo, hi) = (self.lo, self.hi);
         if lo >= hi {
+            // No fragment this row: the resolved row is empty (not the last row's).
+            (self.res.lo, self.res.hi) = (0, 0);
             return;
         }
         self.res.clear(lo, hi);
@@ -1223,6 +1225,32 @@ mod tests {
         assert!(kept.albedo.is_empty() && kept.normal.is_none() && kept.depth.is_none());
         assert!(kept.packed == full.packed && kept.spans == full.spans && kept.solid == full.solid);
         assert!(full.heap_bytes() >= 36 * w * h && kept.heap_bytes() < 5 * w * h, "{}", full.heap_bytes());
+    }
+
+    #[test]
+    fn a_row_one_view_leaves_empty_takes_nothing_of_the_row_before() {
+        // View a covers all of the top row and none of the bottom one; view b only column 2
+        // of the bottom row. Rows are warped from the bottom (view row 0) up: the morph's top
+        // row is a's alone, with nothing of b's fragments of the row before.
+        let (red, blue) = ([0.9, 0.1, 0.1, 1.0], [0.1, 0.1, 0.9, 1.0]);
+        let mut a = vec![[0.0; 4]; 8];
+        a[..4].fill(red);
+        let mut b = vec![[0.0; 4]; 8];
+        b[4 + 2] = blue;
+        let (va, vb) =
+            (View::from_rows(4, 2, &a, None, Some(&[0.0; 8])), View::from_rows(4, 2, &b, None, Some(&[0.0; 8])));
+        let src = [
+            Source { view: &va, yaw: 0.0, delta: 0.0, weight: 0.5 },
+            Source { view: &vb, yaw: 0.0, delta: 0.0, weight: 0.5 },
+        ];
+        let out = warp_views(&src, 2.0, &MorphParams::default());
+        let near = |p: [f32; 4], q: [f32; 4]| p.iter().zip(q).all(|(a, b)| (a - b).abs() < 1e-6);
+        let (top, bottom) = (1, 0);
+        for c in 0..4 {
+            assert!(near(out.albedo[out.idx(c, top)], red), "top row, column {c}: {:?}", out.albedo[out.idx(c, top)]);
+        }
+        assert!(near(out.albedo[out.idx(2, bottom)], blue), "{:?}", out.albedo[out.idx(2, bottom)]);
+        assert_eq!(out.albedo[out.idx(1, bottom)][3], 0.0);
     }
 
     #[test]
