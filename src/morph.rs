@@ -365,6 +365,7 @@ fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, layers: Layers,
     let w = sources[0].view.width;
     let mut warps: Vec<RowWarp> = sources.iter().map(|s| RowWarp::new(s, w, scale, with_normals)).collect();
     let mut blend = Resolved::new(w);
+    let mut weights = vec![0.0; w];
     let mut block = OutBlock::new(w, layers);
     // Rows go in blocks of BLOCK: each block of the column-major views is gathered with
     // contiguous reads per column, and written back with contiguous writes per column.
@@ -382,10 +383,7 @@ fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, layers: Layers,
                 continue;
             }
             blend.clear(lo, hi);
-            for c in lo..hi {
-                blend_texel(&warps, c, p.z_tolerance, &mut blend);
-                blend.empty[c] = warps.iter().map(|wp| wp.empty[c]).fold(0.0, f32::max);
-            }
+            blend_views(&warps, p.z_tolerance, &mut weights, &mut blend);
             fill_holes(&mut blend, p.max_hole, p.connect_slope);
             block.write_row(&blend, k, scale);
         }
@@ -990,58 +988,79 @@ struct Layer {
     w: f32,
 }
 
-/// Blends column `c` of the resolved rows of the views into `out`. Where two views see the
+/// Blends the resolved rows of the views into `out` (over its columns lo..hi). Where two views see the
 /// same surface (depths within `tol`), colour, normal and depth blend with the views'
 /// weights and the coverage is the larger one (each view misses the silhouette on its far
 /// side, so the union is the coverage); where one is nearer by more, it is composited over
 /// the other; a view alone is taken as it is. A view's coverage counts with its presence
 /// min(1, 2·weight), so that the morph tends to the reference view as the fraction tends to
 /// 0 or 1 (no pop where `select` switches to the nearest view).
-fn blend_texel(warps: &[RowWarp], c: usize, tol: f32, out: &mut Resolved) {
-    let mut acc: Option<Layer> = None;
+fn blend_views(warps: &[RowWarp], tol: f32, weights: &mut [f32], out: &mut Resolved) {
+    let (lo, hi) = (out.lo, out.hi);
+    // A view at a time over its texels, each folded into what the views before it left
+    // (the same operations, in the same order, as a fold over the views a texel): `weights`
+    // holds the folded weight, 0 where no view was taken yet.
+    weights[lo..hi].fill(0.0);
     for wp in warps {
         let r = &wp.res;
         let p = (2.0 * wp.weight).min(1.0);
-        if c < r.lo || c >= r.hi || !(r.cov[c] * p > 0.0) {
+        let (a, b) = (r.lo.max(lo), r.hi.min(hi));
+        if a >= b {
             continue;
         }
-        let v = Layer { cov: p * r.cov[c], col: scale3(r.col[c], p), nrm: r.nrm[c], z: r.z[c], w: wp.weight };
-        acc = Some(match acc {
-            None => v,
-            Some(a) if (v.z - a.z).abs() <= tol => {
-                // The same surface: straight colours blended by weight·coverage, union of
-                // coverage.
-                let (s0, s1) = (a.w * a.cov, v.w * v.cov);
-                let total = s0 + s1;
-                let cov = a.cov.max(v.cov);
-                let mut col = [0.0; 3];
-                let mut nrm = [0.0; 3];
-                for k in 0..3 {
-                    col[k] = (a.w * a.col[k] + v.w * v.col[k]) / total * cov;
-                    nrm[k] = (s0 * a.nrm[k] + s1 * v.nrm[k]) / total;
-                }
-                Layer { cov, col, nrm, z: (s0 * a.z + s1 * v.z) / total, w: a.w + v.w }
+        let views = r.cov[a..b].iter().zip(&r.col[a..b]).zip(&r.nrm[a..b]).zip(&r.z[a..b]);
+        let acc = weights[a..b].iter_mut().zip(&mut out.cov[a..b]).zip(&mut out.col[a..b]);
+        let acc = acc.zip(out.nrm[a..b].iter_mut().zip(&mut out.z[a..b]));
+        for ((((&cov, col), nrm), &z), (((w, ocov), ocol), (onrm, oz))) in views.zip(acc) {
+            if !(cov * p > 0.0) {
+                continue;
             }
-            Some(a) => {
-                // Different surfaces: the nearer over the farther.
-                let (f, b) = if v.z < a.z { (v, a) } else { (a, v) };
-                let t = 1.0 - f.cov;
-                let sum = f.cov + t * b.cov;
-                let mut col = [0.0; 3];
-                let mut nrm = [0.0; 3];
-                for k in 0..3 {
-                    col[k] = f.col[k] + t * b.col[k];
-                    nrm[k] = (f.cov * f.nrm[k] + t * b.cov * b.nrm[k]) / sum;
-                }
-                Layer { cov: sum.min(1.0), col, nrm, z: (f.cov * f.z + t * b.cov * b.z) / sum, w: f.w }
-            }
-        });
+            let v = Layer { cov: p * cov, col: scale3(*col, p), nrm: *nrm, z, w: wp.weight };
+            let m = if *w == 0.0 {
+                v
+            } else {
+                fold_layer(Layer { cov: *ocov, col: *ocol, nrm: *onrm, z: *oz, w: *w }, v, tol)
+            };
+            (*w, *ocov, *ocol, *onrm, *oz) = (m.w, m.cov, m.col, m.nrm, m.z);
+        }
     }
-    if let Some(a) = acc {
-        out.cov[c] = a.cov;
-        out.col[c] = a.col;
-        out.nrm[c] = a.nrm;
-        out.z[c] = a.z;
+    // How much of each texel some view sees as empty.
+    out.empty[lo..hi].fill(0.0);
+    for wp in warps {
+        for (e, &x) in out.empty[lo..hi].iter_mut().zip(&wp.empty[lo..hi]) {
+            *e = e.max(x);
+        }
+    }
+}
+
+/// View `v`'s sample of a texel folded into `a`, the views' before it (see `blend_views`).
+#[inline]
+fn fold_layer(a: Layer, v: Layer, tol: f32) -> Layer {
+    if (v.z - a.z).abs() <= tol {
+        // The same surface: straight colours blended by weight·coverage, union of
+        // coverage.
+        let (s0, s1) = (a.w * a.cov, v.w * v.cov);
+        let total = s0 + s1;
+        let cov = a.cov.max(v.cov);
+        let mut col = [0.0; 3];
+        let mut nrm = [0.0; 3];
+        for k in 0..3 {
+            col[k] = (a.w * a.col[k] + v.w * v.col[k]) / total * cov;
+            nrm[k] = (s0 * a.nrm[k] + s1 * v.nrm[k]) / total;
+        }
+        Layer { cov, col, nrm, z: (s0 * a.z + s1 * v.z) / total, w: a.w + v.w }
+    } else {
+        // Different surfaces: the nearer over the farther.
+        let (f, b) = if v.z < a.z { (v, a) } else { (a, v) };
+        let t = 1.0 - f.cov;
+        let sum = f.cov + t * b.cov;
+        let mut col = [0.0; 3];
+        let mut nrm = [0.0; 3];
+        for k in 0..3 {
+            col[k] = f.col[k] + t * b.col[k];
+            nrm[k] = (f.cov * f.nrm[k] + t * b.cov * b.nrm[k]) / sum;
+        }
+        Layer { cov: sum.min(1.0), col, nrm, z: (f.cov * f.z + t * b.cov * b.z) / sum, w: f.w }
     }
 }
 
