@@ -430,19 +430,27 @@ impl OutBlock {
     fn write_row(&mut self, row: &Resolved, k: usize, scale: f32) {
         self.lo = self.lo.min(row.lo);
         self.hi = self.hi.max(row.hi);
-        let base = k * self.stride;
-        for c in row.lo..row.hi {
-            let a = row.cov[c];
-            if !(a > 0.0) {
-                continue;
+        // A layer at a time, over zipped slices of the row (a bounds check a layer and a
+        // texel otherwise).
+        let (lo, hi) = (row.lo, row.hi);
+        let (out, cov) = (lo + k * self.stride..hi + k * self.stride, &row.cov[lo..hi]);
+        for ((o, &a), p) in self.albedo[out.clone()].iter_mut().zip(cov).zip(&row.col[lo..hi]) {
+            if a > 0.0 {
+                *o = [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a.min(1.0)];
             }
-            let p = row.col[c];
-            self.albedo[base + c] = [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a.min(1.0)];
-            if let Some(n) = &mut self.normal {
-                n[base + c] = clamp_unit(row.nrm[c]);
+        }
+        if let Some(n) = &mut self.normal {
+            for ((o, &a), m) in n[out.clone()].iter_mut().zip(cov).zip(&row.nrm[lo..hi]) {
+                if a > 0.0 {
+                    *o = clamp_unit(*m);
+                }
             }
-            if let Some(d) = &mut self.depth {
-                d[base + c] = row.z[c] / scale;
+        }
+        if let Some(d) = &mut self.depth {
+            for ((o, &a), z) in d[out].iter_mut().zip(cov).zip(&row.z[lo..hi]) {
+                if a > 0.0 {
+                    *o = z / scale;
+                }
             }
         }
     }
