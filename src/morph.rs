@@ -647,8 +647,8 @@ impl<'a> RowWarp<'a> {
         }
     }
 
-    /// Gathers the covered texels of source rows r0..r0 + rows, one list per row, reading
-    /// each column's part of the block contiguously.
+    /// Gathers the covered texels of source rows r0..r0 + rows into the block's rows (in
+    /// column order), reading each column's part of the block contiguously.
     fn load_block(&mut self, r0: usize, rows: usize) {
         let (v, w, h) = (self.view, self.view.width, self.view.height);
         self.counts = [0; BLOCK];
