@@ -587,8 +587,10 @@ struct RowWarp<'a> {
     /// Coverage of the current texel in the running fragment whose colour and normal are
     /// not yet added.
     pend: f32,
-    /// Per target texel, how much of it this view sees as empty (through gaps of a row).
+    /// Per target texel, how much of it this view sees as empty (through gaps of a row),
+    /// and the texels written since it was last cleared (gaps are rare: most rows clear none).
     empty: Vec<f32>,
+    empty_dirty: (usize, usize),
     /// Target columns with fragments this row.
     lo: usize,
     hi: usize,
@@ -620,6 +622,7 @@ impl<'a> RowWarp<'a> {
             cur_j: usize::MAX,
             pend: 0.0,
             empty: vec![0.0; w],
+            empty_dirty: (w, 0),
             lo: w,
             hi: 0,
             res: Resolved::new(w),
@@ -731,7 +734,11 @@ impl<'a> RowWarp<'a> {
         let samples = &mut block[k * w..k * w + self.counts[k]];
         Self::gather(samples);
         let samples = &*samples;
-        self.empty.fill(0.0);
+        let (a, b) = self.empty_dirty;
+        if a < b {
+            self.empty[a..b].fill(0.0);
+        }
+        self.empty_dirty = (w, 0);
         let mut prev_xb = 0.0;
         let n = samples.len();
         // Depth slope from each texel to the next when they are joined (one surface).
@@ -793,10 +800,14 @@ impl<'a> RowWarp<'a> {
     /// Records that this view sees empty space over the target interval [x0, x1).
     fn see_through(&mut self, x0: f32, x1: f32) {
         let w = self.empty.len();
-        let mut j = x0.floor().max(0.0) as usize;
+        let j0 = x0.floor().max(0.0) as usize;
+        let mut j = j0;
         while j < w && (j as f32) < x1 {
             self.empty[j] += (x1.min(j as f32 + 1.0) - x0.max(j as f32)).max(0.0);
             j += 1;
+        }
+        if j > j0 {
+            self.empty_dirty = (self.empty_dirty.0.min(j0), self.empty_dirty.1.max(j));
         }
     }
 
@@ -875,12 +886,13 @@ impl<'a> RowWarp<'a> {
         self.lo = self.lo.min(j);
         self.hi = self.hi.max(j + 1);
         let n = self.count[j] as usize;
-        let slots = &mut self.frags[j * FRAGMENTS..(j + 1) * FRAGMENTS];
         if n == 0 {
-            slots[0] = g;
+            // The texel's first fragment (the usual case): one index, not a slice of the slots.
+            self.frags[j * FRAGMENTS] = g;
             self.count[j] = 1;
             return;
         }
+        let slots = &mut self.frags[j * FRAGMENTS..(j + 1) * FRAGMENTS];
         let k = if (slots[n - 1].x1 - g.x0).abs() <= 1e-4 {
             n - 1
         } else if n < FRAGMENTS {
