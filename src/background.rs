@@ -553,6 +553,13 @@ fn atan_nonneg(x: f32) -> f32 {
     }
 }
 
+/// A row's texels of a column's two texel columns blended across them at fraction `fu`, as
+/// `PanoColumn::at` blends them.
+#[inline(always)]
+fn across(fu: f32, a: &[u8; 4], b: &[u8; 4]) -> Vec4 {
+    Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * fu))
+}
+
 /// One screen column's view of the panorama: two texel columns and v linear in the row.
 struct PanoColumn {
     c0: usize,
@@ -621,9 +628,7 @@ impl PanoColumn {
         let (lo, hi) = self.sampled_rows(pano, rows)?;
         let (c0, c1, end) = self.texel_columns(pano, hi);
         out.clear();
-        out.extend(c0[lo..end].iter().zip(&c1[lo..end]).map(|(a, b)| {
-            Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * self.fu))
-        }));
+        out.extend(c0[lo..end].iter().zip(&c1[lo..end]).map(|(a, b)| across(self.fu, a, b)));
         // Rows past the image's last repeat it (`y.min(h − 1)`).
         let last = *out.last().expect("lo ≤ h − 1: at least one row");
         out.resize(hi + 1 - lo, last);
@@ -650,10 +655,10 @@ impl PanoColumn {
         if out.len() < n {
             out.resize(n, [Vec4::ZERO; 2]);
         }
+        // The fraction in a local (a method reading `self.fu` in the loop cost the empty
+        // frame 2.7% more instructions: 39.81 M against 38.78 M, `benches/counts.sh`).
         let fu = self.fu;
-        let blend = |a: &[u8; 4], b: &[u8; 4]| {
-            Vec4::from_array(std::array::from_fn(|k| a[k] as f32 + (b[k] as f32 - a[k] as f32) * fu))
-        };
+        let blend = |a, b| across(fu, a, b);
         // Pairs of two image rows, then those of the last with its repeat.
         let both = end - 1 - lo;
         let mut prev = blend(&c0[lo], &c1[lo]);

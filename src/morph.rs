@@ -1019,7 +1019,8 @@ fn blend_views(warps: &[RowWarp], tol: f32, weights: &mut [f32], out: &mut Resol
     let (lo, hi) = (out.lo, out.hi);
     // A view at a time over its texels, each folded into what the views before it left
     // (the same operations, in the same order, as a fold over the views a texel): `weights`
-    // holds the folded weight, 0 where no view was taken yet.
+    // holds the folded weight, 0 where no view was taken yet (a view is taken only where
+    // 2·weight·coverage > 0, and a fold's weight is a taken view's or the sum of two).
     weights[lo..hi].fill(0.0);
     for wp in warps {
         let r = &wp.res;
