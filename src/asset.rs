@@ -131,6 +131,16 @@ impl View {
         self.solid.resize(self.width, None);
     }
 
+    /// Sets the spans (found from the albedo's alpha as `compute_spans` finds them) and the
+    /// solid runs from the packed layer, already set: for a view made with its packed albedo
+    /// (a morph), whose f32 albedo need not be kept or read again.
+    pub fn set_spans_from_packed(&mut self, spans: Vec<Option<Span>>) {
+        debug_assert_eq!(spans.len(), self.width);
+        self.spans = spans;
+        self.solid = self.packed.chunks_exact(self.height.max(1)).map(longest_solid_run).collect();
+        self.solid.resize(self.width, None);
+    }
+
     /// A view from row-major, top-first data (as images are stored).
     pub fn from_rows(
         width: usize,

@@ -44,8 +44,33 @@ pub fn pack_texel(p: [f32; 4]) -> u32 {
 /// `pack_texel` of every texel of a layer, the tables looked up once; clear texels (all
 /// zero, most of a morphed view) pack to 0 without the search, as `pack_texel` packs them.
 pub fn pack_texels(src: &[[f32; 4]]) -> Vec<u32> {
-    let (t, cells) = (srgb8_to_linear_table(), srgb8_cells());
-    src.iter().map(|&p| if p == [0.0; 4] { 0 } else { pack_with(t, cells, p) }).collect()
+    let packer = Packer::new();
+    src.iter().map(|&p| if p == [0.0; 4] { 0 } else { packer.pack(p) }).collect()
+}
+
+/// `pack_texel` with its tables looked up once, for packing texel by texel.
+#[derive(Clone, Copy)]
+pub struct Packer {
+    t: &'static [f32; 256],
+    cells: &'static [u8],
+}
+
+impl Packer {
+    pub fn new() -> Self {
+        Packer { t: srgb8_to_linear_table(), cells: srgb8_cells() }
+    }
+
+    /// `pack_texel(p)`.
+    #[inline]
+    pub fn pack(&self, p: [f32; 4]) -> u32 {
+        pack_with(self.t, self.cells, p)
+    }
+}
+
+impl Default for Packer {
+    fn default() -> Self {
+        Packer::new()
+    }
 }
 
 #[inline]

@@ -46,11 +46,14 @@
 //! so every shading mode, `normalmap` included, shades the morphed view like a reference view.
 //! (A morph for a mode that shades only the albedo keeps only the packed albedo the
 //! compositor reads: [`MorphParams::layers`].)
-//! The spans are recomputed. The morph runs at the mip level the frame asks for, so its cost
+//! The packed albedo the compositor reads, the spans and the solid runs are made as the
+//! rows are written, from the block still in the cache (the f32 albedo is kept only with the
+//! layers, and not read again). The morph runs at the mip level the frame asks for, so its cost
 //! scales with the sprite's size on screen. Rows are independent: a large view is split into
 //! row ranges warped in parallel, which gives the same bytes for any split and thread count.
 
-use crate::asset::{SpriteAsset, View};
+use crate::asset::{Span, SpriteAsset, View};
+use crate::color::Packer;
 use std::borrow::Cow;
 use std::f64::consts::TAU;
 
@@ -275,15 +278,17 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     assert!(sources.iter().all(|s| (s.view.width, s.view.height) == (w, h)), "views of one sprite have one size");
     let with_normals = sources.iter().all(|s| s.view.normal.is_some());
     let n = w * h;
+    // The packed albedo, spans and solid runs are made as the rows are written (from the
+    // rows still in the cache); the f32 layers only where the morph keeps them.
     let mut out = View {
         width: w,
         height: h,
-        albedo: vec![[0.0; 4]; n],
+        albedo: if p.layers { vec![[0.0; 4]; n] } else { Vec::new() },
         normal: (with_normals && p.layers).then(|| vec![[0.0; 3]; n]),
         depth: p.layers.then(|| vec![0.0; n]),
         spans: Vec::new(),
         solid: Vec::new(),
-        packed: Vec::new(),
+        packed: vec![0; n],
     };
     // Texels per object unit, horizontally: depths are handled in texel widths.
     let scale = w as f32 / (2.0 * radius);
@@ -293,8 +298,11 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     let parts = if n >= PARALLEL_TEXELS { rayon::current_num_threads().clamp(1, blocks) } else { 1 };
     let per_part = blocks.div_ceil(parts) * BLOCK;
     let ranges: Vec<(usize, usize)> = (0..h).step_by(per_part).map(|r0| (r0, (r0 + per_part).min(h))).collect();
-    let layers = Layers { normals: out.normal.is_some(), depth: out.depth.is_some() };
+    let layers = Layers { albedo: p.layers, normals: out.normal.is_some(), depth: out.depth.is_some() };
     let mut targets: Vec<Columns> = ranges.iter().map(|&(r0, r1)| Columns::new(r0, r1, w)).collect();
+    for col in out.packed.chunks_mut(h) {
+        split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.packed));
+    }
     for col in out.albedo.chunks_mut(h) {
         split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.albedo));
     }
@@ -309,23 +317,31 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
         }
     }
     let run = |t: Columns| warp_rows(sources, scale, with_normals, layers, p, t);
-    if targets.len() > 1 {
+    let parts: Vec<Vec<Option<Span>>> = if targets.len() > 1 {
         use rayon::prelude::*;
-        targets.into_par_iter().for_each(run);
+        targets.into_par_iter().map(run).collect()
     } else {
-        targets.into_iter().for_each(run);
-    }
-    out.compute_spans();
+        targets.into_iter().map(run).collect()
+    };
+    // Each part's spans are of its rows: a column's span runs from the lowest part's first
+    // covered row to the highest part's last.
+    let spans = (0..w)
+        .map(|c| parts.iter().filter_map(|sp| sp[c]).reduce(|a, b| Span { y1: a.y1.min(b.y1), y2: a.y2.max(b.y2) }))
+        .collect();
+    out.set_spans_from_packed(spans);
     out
 }
 
 /// Views of at least this many texels are warped in parallel row ranges.
 const PARALLEL_TEXELS: usize = 1 << 15;
 
-/// The output rows r0..r1 of every column of a warp (a row range of a column-major view).
+/// The output rows r0..r1 of every column of a warp (a row range of a column-major view),
+/// and the spans of those rows.
 struct Columns<'a> {
     r0: usize,
     r1: usize,
+    packed: Vec<&'a mut [u32]>,
+    spans: Vec<Option<Span>>,
     albedo: Vec<&'a mut [[f32; 4]]>,
     normal: Vec<&'a mut [[f32; 3]]>,
     depth: Vec<&'a mut [f32]>,
@@ -333,13 +349,22 @@ struct Columns<'a> {
 
 impl<'a> Columns<'a> {
     fn new(r0: usize, r1: usize, w: usize) -> Self {
-        Columns { r0, r1, albedo: Vec::with_capacity(w), normal: Vec::new(), depth: Vec::new() }
+        Columns {
+            r0,
+            r1,
+            packed: Vec::with_capacity(w),
+            spans: vec![None; w],
+            albedo: Vec::new(),
+            normal: Vec::new(),
+            depth: Vec::new(),
+        }
     }
 }
 
-/// The layers a warp writes besides the albedo.
+/// The layers a warp writes besides the packed albedo.
 #[derive(Clone, Copy)]
 struct Layers {
+    albedo: bool,
     normals: bool,
     depth: bool,
 }
@@ -360,8 +385,15 @@ fn split_column<'a, 'b, T: 'a>(
     }
 }
 
-/// Warps and blends output rows t.r0..t.r1 (see `warp_views`).
-fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, layers: Layers, p: &MorphParams, mut t: Columns) {
+/// Warps and blends output rows t.r0..t.r1 (see `warp_views`); returns their spans.
+fn warp_rows(
+    sources: &[Source],
+    scale: f32,
+    with_normals: bool,
+    layers: Layers,
+    p: &MorphParams,
+    mut t: Columns,
+) -> Vec<Option<Span>> {
     let w = sources[0].view.width;
     let mut warps: Vec<RowWarp> = sources.iter().map(|s| RowWarp::new(s, w, scale, with_normals)).collect();
     let mut blend = Resolved::new(w);
@@ -389,10 +421,12 @@ fn warp_rows(sources: &[Source], scale: f32, with_normals: bool, layers: Layers,
         }
         block.flush(r0 - t.r0, rows, &mut t);
     }
+    t.spans
 }
 
-/// Rows per block of the warp.
+/// Rows per block of the warp (at most 32: `OutBlock::rows` keeps a bit a row).
 const BLOCK: usize = 32;
+const _: () = assert!(BLOCK <= 32);
 
 /// Row stride of the block scratch for rows `w` texels wide: padded so that the rows of a
 /// block do not all fall into one cache set (a power-of-two stride would).
@@ -404,9 +438,13 @@ fn block_stride(w: usize) -> usize {
 struct OutBlock {
     w: usize,
     stride: usize,
-    albedo: Vec<[f32; 4]>,
+    packer: Packer,
+    packed: Vec<u32>,
+    albedo: Option<Vec<[f32; 4]>>,
     normal: Option<Vec<[f32; 3]>>,
     depth: Option<Vec<f32>>,
+    /// Per column, the rows of the block written (bit k for row k): covered, so in the span.
+    rows: Vec<u32>,
     lo: usize,
     hi: usize,
 }
@@ -417,7 +455,10 @@ impl OutBlock {
         OutBlock {
             w,
             stride,
-            albedo: vec![[0.0; 4]; stride * BLOCK],
+            packer: Packer::new(),
+            packed: vec![0; stride * BLOCK],
+            albedo: layers.albedo.then(|| vec![[0.0; 4]; stride * BLOCK]),
+            rows: vec![0; w],
             normal: layers.normals.then(|| vec![[0.0; 3]; stride * BLOCK]),
             depth: layers.depth.then(|| vec![0.0; stride * BLOCK]),
             lo: w,
@@ -425,8 +466,8 @@ impl OutBlock {
         }
     }
 
-    /// Writes a blended row as row `k` of the block: straight colour, mean normals, depth in
-    /// object units.
+    /// Writes a blended row as row `k` of the block: straight colour (packed, and as f32
+    /// where kept), mean normals, depth in object units.
     fn write_row(&mut self, row: &Resolved, k: usize, scale: f32) {
         self.lo = self.lo.min(row.lo);
         self.hi = self.hi.max(row.hi);
@@ -434,9 +475,24 @@ impl OutBlock {
         // texel otherwise).
         let (lo, hi) = (row.lo, row.hi);
         let (out, cov) = (lo + k * self.stride..hi + k * self.stride, &row.cov[lo..hi]);
-        for ((o, &a), p) in self.albedo[out.clone()].iter_mut().zip(cov).zip(&row.col[lo..hi]) {
-            if a > 0.0 {
-                *o = [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a.min(1.0)];
+        let texels = self.packed[out.clone()].iter_mut().zip(&mut self.rows[lo..hi]).zip(cov).zip(&row.col[lo..hi]);
+        let straight =
+            |a: f32, p: &[f32; 3]| [(p[0] / a).min(1.0), (p[1] / a).min(1.0), (p[2] / a).min(1.0), a.min(1.0)];
+        let packer = self.packer;
+        if let Some(albedo) = &mut self.albedo {
+            for ((((o, seen), &a), p), f) in texels.zip(&mut albedo[out.clone()]) {
+                if a > 0.0 {
+                    *f = straight(a, p);
+                    *o = packer.pack(*f);
+                    *seen |= 1 << k;
+                }
+            }
+        } else {
+            for (((o, seen), &a), p) in texels {
+                if a > 0.0 {
+                    *o = packer.pack(straight(a, p));
+                    *seen |= 1 << k;
+                }
             }
         }
         if let Some(n) = &mut self.normal {
@@ -455,14 +511,26 @@ impl OutBlock {
         }
     }
 
-    /// Copies the block into rows r0..r0 + rows of the columns `out` and clears it.
+    /// Copies the block into rows r0..r0 + rows of the columns `out`, extends their spans
+    /// and clears it.
     fn flush(&mut self, r0: usize, rows: usize, out: &mut Columns) {
         let (w, lo, hi) = (self.stride, self.lo, self.hi);
         if lo >= hi {
             return;
         }
         for c in lo..hi {
-            transpose(&self.albedo, &mut out.albedo[c][r0..r0 + rows], w, c);
+            let seen = std::mem::take(&mut self.rows[c]);
+            if seen != 0 {
+                // Rows of the view: the block's first is out.r0 + r0.
+                let (first, last) =
+                    ((out.r0 + r0) as u32 + seen.trailing_zeros(), (out.r0 + r0) as u32 + 31 - seen.leading_zeros());
+                let sp = &mut out.spans[c];
+                *sp = Some(sp.map_or(Span { y1: first, y2: last }, |s| Span { y1: s.y1, y2: last }));
+            }
+            transpose(&self.packed, &mut out.packed[c][r0..r0 + rows], w, c);
+            if let Some(src) = &self.albedo {
+                transpose(src, &mut out.albedo[c][r0..r0 + rows], w, c);
+            }
             if let Some(src) = &self.normal {
                 transpose(src, &mut out.normal[c][r0..r0 + rows], w, c);
             }
@@ -472,7 +540,10 @@ impl OutBlock {
         }
         // Cleared row by row (contiguous) for the next block.
         for k in 0..rows {
-            self.albedo[k * w + lo..k * w + hi].fill([0.0; 4]);
+            self.packed[k * w + lo..k * w + hi].fill(0);
+            if let Some(a) = &mut self.albedo {
+                a[k * w + lo..k * w + hi].fill([0.0; 4]);
+            }
             if let Some(n) = &mut self.normal {
                 n[k * w + lo..k * w + hi].fill([0.0; 3]);
             }
@@ -1257,10 +1328,14 @@ mod tests {
         assert!(full.normal.is_some() && full.depth.is_some());
         assert!(bare.normal.is_none() && bare.depth.is_none());
         assert!(full.albedo.iter().any(|a| a[3] > 0.0));
-        assert_eq!(full.albedo, bare.albedo);
-        assert_eq!(full.spans, bare.spans);
-        assert_eq!(full.solid, bare.solid);
+        // The packed albedo, spans and solid runs, made as the rows were written, are those
+        // of the f32 albedo.
+        let mut again = full.clone();
+        again.compute_spans();
+        assert!(again.packed == full.packed && again.spans == full.spans && again.solid == full.solid);
+        assert!(full.spans.iter().flatten().count() > 10 && full.solid.iter().flatten().count() > 10);
         // What the frame keeps of it: the packed albedo the compositor reads, and its spans.
+        assert!(bare.albedo.is_empty());
         let kept = packed_only(bare);
         assert!(kept.albedo.is_empty() && kept.normal.is_none() && kept.depth.is_none());
         assert!(kept.packed == full.packed && kept.spans == full.spans && kept.solid == full.solid);
