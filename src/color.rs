@@ -147,6 +147,26 @@ mod pack_tests {
         }
     }
 
+    /// The byte whose decoded value is nearest `v` (ties go down), by binary search.
+    fn nearest(v: f32) -> usize {
+        let t = srgb8_to_linear_table();
+        let k = t.partition_point(|&x| x < v).min(255);
+        if k > 0 && v - t[k - 1] <= t[k] - v {
+            k - 1
+        } else {
+            k
+        }
+    }
+
+    #[test]
+    fn packing_is_the_nearest_byte_for_floats_across_the_range() {
+        // Every 97th float in [0, 1]: 11 million, the dark end as densely as the floats are.
+        for bits in (0..=1.0f32.to_bits()).step_by(97).chain([1.0f32.to_bits()]) {
+            let v = f32::from_bits(bits);
+            assert_eq!(pack_texel([v, 0.0, 0.0, 0.0]) & 0xff, nearest(v) as u32, "v = {v:e}");
+        }
+    }
+
     #[test]
     fn packing_agrees_with_a_search_of_the_table() {
         // Values across the range, the dark end densely: the byte nearest by exhaustive search.
