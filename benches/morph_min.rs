@@ -1,0 +1,40 @@
+//! The shortest time of one view morph per mip level, over many: on a shared machine other
+//! work only adds time, so the minimum (and the median of the minima of interleaved runs, as
+//! `benches/morph_ab.sh` takes them) compares two builds where a frame's median cannot.
+//!
+//! `cargo bench --bench morph_min -- ASSET [layers|bare] [REPS]`: the depth-based morph of
+//! ASSET (a sprite folder with depth) between views 3 and 4, at fractions 0.30–0.34, levels
+//! 0–2, one thread's worth (run it with `RAYON_NUM_THREADS=1`). `bare` morphs without the
+//! normal and depth layers, as the frame does for the albedo-only modes.
+use spritewalk::asset::SpriteAsset;
+use spritewalk::morph::{self, Between, MorphParams};
+use std::time::Instant;
+
+fn main() {
+    // `cargo bench` passes `--bench`; the rest are ours.
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let Some(path) = args.first() else {
+        eprintln!("usage: morph_min ASSET [layers|bare] [REPS]");
+        std::process::exit(2);
+    };
+    let asset = SpriteAsset::load(std::path::Path::new(path)).unwrap_or_else(|e| {
+        eprintln!("morph_min: {e}");
+        std::process::exit(1)
+    });
+    let layers = args.get(1).is_none_or(|s| s != "bare");
+    let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(40).max(1);
+    let p = MorphParams { layers, ..MorphParams::default() };
+    for level in 0..3 {
+        let mut times: Vec<f64> = (0..reps)
+            .map(|i| {
+                let frac = 0.3 + 0.01 * (i % 5) as f32;
+                let t = Instant::now();
+                let v = morph::warp_between(&asset, Between { k0: 3, k1: 4, frac }, level, &p);
+                std::hint::black_box(if layers { v } else { morph::packed_only(v) });
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        println!("level {level} min {:.3} ms median {:.3}", times[0], times[reps / 2]);
+    }
+}
