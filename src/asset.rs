@@ -137,7 +137,15 @@ impl View {
     pub fn set_spans_from_packed(&mut self, spans: Vec<Option<Span>>) {
         debug_assert_eq!(spans.len(), self.width);
         self.spans = spans;
-        self.solid = self.packed.chunks_exact(self.height.max(1)).map(longest_solid_run).collect();
+        // A solid texel is covered, so a column's solid runs lie within its span.
+        let columns = self.spans.iter().zip(self.packed.chunks_exact(self.height.max(1)));
+        self.solid = columns
+            .map(|(sp, col)| {
+                let sp = (*sp)?;
+                let run = longest_solid_run(&col[sp.y1 as usize..=sp.y2 as usize])?;
+                Some(Span { y1: run.y1 + sp.y1, y2: run.y2 + sp.y1 })
+            })
+            .collect();
         self.solid.resize(self.width, None);
     }
 
