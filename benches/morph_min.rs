@@ -3,7 +3,7 @@
 //! `benches/morph_ab.sh` takes them) compares two builds where a frame's median cannot.
 //!
 //! `cargo bench --bench morph_min -- ASSET [layers|bare] [REPS]`: the depth-based morph of
-//! ASSET (a sprite folder with depth) between views 3 and 4, at fractions 0.30–0.34, levels
+//! ASSET (a sprite folder with depth; by default the committed statue) between views 3 and 4, at fractions 0.30–0.34, levels
 //! 0–2, one thread's worth (run it with `RAYON_NUM_THREADS=1`). `bare` morphs without the
 //! normal and depth layers, as the frame does for the albedo-only modes.
 use spritewalk::asset::SpriteAsset;
@@ -11,16 +11,24 @@ use spritewalk::morph::{self, Between, MorphParams};
 use std::time::Instant;
 
 fn main() {
-    // `cargo bench` passes `--bench`; the rest are ours.
+    // `cargo bench` passes `--bench`, and a plain `cargo bench` nothing more (then the
+    // committed statue); `cargo bench -- FILTER` passes the other benches' filter, which
+    // names no asset folder (then nothing is run).
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    let Some(path) = args.first() else {
-        eprintln!("usage: morph_min ASSET [layers|bare] [REPS]");
-        std::process::exit(2);
-    };
-    let asset = SpriteAsset::load(std::path::Path::new(path)).unwrap_or_else(|e| {
+    let statue = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sprites/statue");
+    let path = args.first().map_or(statue, std::path::PathBuf::from);
+    if !path.is_dir() {
+        eprintln!("morph_min: {} is no asset folder; usage: morph_min [ASSET [layers|bare [REPS]]]", path.display());
+        return;
+    }
+    let asset = SpriteAsset::load(&path).unwrap_or_else(|e| {
         eprintln!("morph_min: {e}");
         std::process::exit(1)
     });
+    if !asset.has_depth || asset.view_count() < 5 {
+        eprintln!("morph_min: {} needs depth layers and at least 5 views", path.display());
+        std::process::exit(1);
+    }
     let layers = args.get(1).is_none_or(|s| s != "bare");
     let reps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(40).max(1);
     let p = MorphParams { layers, ..MorphParams::default() };
