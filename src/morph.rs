@@ -744,12 +744,14 @@ impl<'a> RowWarp<'a> {
                 // A row holds at most w texels, one a column.
                 let slot = k * w + self.counts[k];
                 self.counts[k] += 1;
+                let (a, b) = (c as f32, c as f32 + p[3].min(1.0));
                 self.block[slot] = Sample {
                     col: c,
-                    a: c as f32,
-                    b: c as f32 + p[3].min(1.0),
+                    a,
+                    b,
                     dens: 1.0,
-                    m: 0.0,
+                    // The centre as `gather` would place it (it moves only partly covered ones).
+                    m: 0.5 * (a + b),
                     d: d * self.scale,
                     c: [p[0], p[1], p[2]],
                     n,
@@ -787,8 +789,8 @@ impl<'a> RowWarp<'a> {
                 samples[j].a = a;
                 samples[j].b = a + len;
                 samples[j].dens = alpha / len;
+                samples[j].m = 0.5 * (samples[j].a + samples[j].b);
             }
-            samples[j].m = 0.5 * (samples[j].a + samples[j].b);
         }
     }
 
