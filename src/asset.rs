@@ -115,20 +115,18 @@ impl View {
     /// Recomputes the per-column spans and solid runs from the alpha channel, and the packed
     /// albedo: to be called whenever the albedo changes.
     pub fn compute_spans(&mut self) {
-        let h = self.height;
-        self.spans = self
+        let mut spans: Vec<Option<Span>> = self
             .albedo
-            .chunks_exact(h.max(1))
+            .chunks_exact(self.height.max(1))
             .map(|col| {
                 let y1 = col.iter().position(|p| p[3] > 0.0)?;
                 let y2 = col.iter().rposition(|p| p[3] > 0.0)?;
                 Some(Span { y1: y1 as u32, y2: y2 as u32 })
             })
             .collect();
-        self.spans.resize(self.width, None);
+        spans.resize(self.width, None);
         self.packed = crate::color::pack_texels(&self.albedo);
-        self.solid = self.packed.chunks_exact(h.max(1)).map(longest_solid_run).collect();
-        self.solid.resize(self.width, None);
+        self.set_spans_from_packed(spans);
     }
 
     /// Sets the spans (found from the albedo's alpha as `compute_spans` finds them) and the

@@ -99,20 +99,19 @@ const CELLS: usize = 1 << 16;
 /// the cell's lower end (ties go down), by search over the decoding table.
 fn srgb8_cells() -> &'static [u8] {
     static T: OnceLock<Vec<u8>> = OnceLock::new();
-    T.get_or_init(|| {
-        let t = srgb8_to_linear_table();
-        (0..=CELLS)
-            .map(|i| {
-                let v = i as f32 / CELLS as f32;
-                let k = t.partition_point(|&x| x < v).min(255);
-                if k > 0 && v - t[k - 1] <= t[k] - v {
-                    (k - 1) as u8
-                } else {
-                    k as u8
-                }
-            })
-            .collect()
-    })
+    T.get_or_init(|| (0..=CELLS).map(|i| nearest_byte(i as f32 / CELLS as f32) as u8).collect())
+}
+
+/// The byte whose decoded value is nearest linear value `v` (ties go down), by binary search
+/// of the decoding table: what `pack_texel` gives, found the slow way.
+fn nearest_byte(v: f32) -> usize {
+    let t = srgb8_to_linear_table();
+    let k = t.partition_point(|&x| x < v).min(255);
+    if k > 0 && v - t[k - 1] <= t[k] - v {
+        k - 1
+    } else {
+        k
+    }
 }
 
 /// The texel `pack_texel` packed, decoded as an 8-bit image is (`LinearImage::from_rgba8`).
@@ -147,23 +146,12 @@ mod pack_tests {
         }
     }
 
-    /// The byte whose decoded value is nearest `v` (ties go down), by binary search.
-    fn nearest(v: f32) -> usize {
-        let t = srgb8_to_linear_table();
-        let k = t.partition_point(|&x| x < v).min(255);
-        if k > 0 && v - t[k - 1] <= t[k] - v {
-            k - 1
-        } else {
-            k
-        }
-    }
-
     #[test]
     fn packing_is_the_nearest_byte_for_floats_across_the_range() {
         // Every 97th float in [0, 1]: 11 million, the dark end as densely as the floats are.
         for bits in (0..=1.0f32.to_bits()).step_by(97).chain([1.0f32.to_bits()]) {
             let v = f32::from_bits(bits);
-            assert_eq!(pack_texel([v, 0.0, 0.0, 0.0]) & 0xff, nearest(v) as u32, "v = {v:e}");
+            assert_eq!(pack_texel([v, 0.0, 0.0, 0.0]) & 0xff, nearest_byte(v) as u32, "v = {v:e}");
         }
     }
 

@@ -317,7 +317,7 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
         }
     }
     let run = |t: Columns| warp_rows(sources, scale, with_normals, layers, p, t);
-    let parts: Vec<Vec<Option<Span>>> = if targets.len() > 1 {
+    let part_spans: Vec<Vec<Option<Span>>> = if targets.len() > 1 {
         use rayon::prelude::*;
         targets.into_par_iter().map(run).collect()
     } else {
@@ -326,7 +326,9 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     // Each part's spans are of its rows: a column's span runs from the lowest part's first
     // covered row to the highest part's last.
     let spans = (0..w)
-        .map(|c| parts.iter().filter_map(|sp| sp[c]).reduce(|a, b| Span { y1: a.y1.min(b.y1), y2: a.y2.max(b.y2) }))
+        .map(|c| {
+            part_spans.iter().filter_map(|sp| sp[c]).reduce(|a, b| Span { y1: a.y1.min(b.y1), y2: a.y2.max(b.y2) })
+        })
         .collect();
     out.set_spans_from_packed(spans);
     out
@@ -524,6 +526,7 @@ impl OutBlock {
                 // Rows of the view: the block's first is out.r0 + r0.
                 let (first, last) =
                     ((out.r0 + r0) as u32 + seen.trailing_zeros(), (out.r0 + r0) as u32 + 31 - seen.leading_zeros());
+                // Blocks come bottom up: a span found below keeps its first row.
                 let sp = &mut out.spans[c];
                 *sp = Some(sp.map_or(Span { y1: first, y2: last }, |s| Span { y1: s.y1, y2: last }));
             }
