@@ -38,7 +38,14 @@ pub fn srgb8_to_linear_table() -> &'static [f32; 256] {
 /// texel decoded from an 8-bit image packs back to its own bytes), and alpha × 255 rounded.
 /// Little-endian order R, G, B, A; NaN packs as 0.
 pub fn pack_texel(p: [f32; 4]) -> u32 {
-    pack_with(srgb8_to_linear_table(), srgb8_cells(), p)
+    pack_with(padded_table(), srgb8_cells(), p)
+}
+
+/// The decoding table and, past byte 255, +∞: no value is nearer that than byte 255, so the
+/// test for the next byte needs no bound (and no branch).
+fn padded_table() -> &'static [f32; 257] {
+    static T: OnceLock<[f32; 257]> = OnceLock::new();
+    T.get_or_init(|| std::array::from_fn(|i| srgb8_to_linear_table().get(i).copied().unwrap_or(f32::INFINITY)))
 }
 
 /// `pack_texel` of every texel of a layer, the tables looked up once; clear texels (all
@@ -51,13 +58,13 @@ pub fn pack_texels(src: &[[f32; 4]]) -> Vec<u32> {
 /// `pack_texel` with its tables looked up once, for packing texel by texel.
 #[derive(Clone, Copy)]
 pub struct Packer {
-    t: &'static [f32; 256],
+    t: &'static [f32; 257],
     cells: &'static [u8],
 }
 
 impl Packer {
     pub fn new() -> Self {
-        Packer { t: srgb8_to_linear_table(), cells: srgb8_cells() }
+        Packer { t: padded_table(), cells: srgb8_cells() }
     }
 
     /// `pack_texel(p)`.
@@ -74,7 +81,7 @@ impl Default for Packer {
 }
 
 #[inline]
-fn pack_with(t: &[f32; 256], cells: &[u8], p: [f32; 4]) -> u32 {
+fn pack_with(t: &[f32; 257], cells: &[u8], p: [f32; 4]) -> u32 {
     let code = |v: f32| {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
         // A cell is narrower than the smallest step between decoded bytes: the nearest byte
@@ -82,11 +89,9 @@ fn pack_with(t: &[f32; 256], cells: &[u8], p: [f32; 4]) -> u32 {
         // v·CELLS is in [0, CELLS]: the float floor is the cast's truncation, in fewer
         // instructions than a saturating cast to usize.
         let k = cells[crate::num::floor_index(v * CELLS as f32, CELLS as f32) as usize] as usize;
-        if k < 255 && v - t[k] > t[k + 1] - v {
-            k as u32 + 1
-        } else {
-            k as u32
-        }
+        // The test as a number, not a branch: it goes either way about as often, and its
+        // mispredictions were most of a morph's packing time (t[256] = ∞ answers k = 255).
+        k as u32 + (v - t[k] > t[k + 1] - v) as u32
     };
     let a = to_u8(p[3]) as u32;
     code(p[0]) | code(p[1]) << 8 | code(p[2]) << 16 | a << 24
