@@ -19,15 +19,17 @@ use glam::Vec3;
 use std::borrow::Cow;
 
 /// A voxel grid of the visual hull in the object frame: the box [−R, R] × [0, H] × [−R, R]
-/// in cubic cells; a cell is occupied when its centre is inside all K silhouettes.
+/// in cubic cells (taller ones for a support more than `MAX_ASPECT` times as tall as it is
+/// wide); a cell is occupied when its centre is inside all K silhouettes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Occupancy {
     radius: f32,
     height: f32,
-    /// Cells across (x and z) and up (y), and the cell size.
+    /// Cells across (x and z) and up (y), and the cell's width and height.
     g: usize,
     gy: usize,
     cell: f32,
+    cell_y: f32,
     /// Per cell (index (y·g + z)·g + x): 0 when occupied, else the Chebyshev distance in
     /// cells to the nearest occupied cell (capped at 255) — the march skips empty space by it.
     dist: Vec<u8>,
@@ -69,6 +71,11 @@ pub fn grid_cells(width: usize) -> usize {
     (width / 4).clamp(8, 64)
 }
 
+/// Layers of the grid at most, in grid widths: a support taller than this for its width
+/// (a pole, or a radius of 1e-30) gets cells taller than wide rather than a grid, and
+/// marches, of a size without bound (at 1e-30, a capacity overflow).
+pub const MAX_ASPECT: usize = 8;
+
 impl Occupancy {
     /// Carves the grid from the coverage of `asset`'s level-0 views.
     pub fn build(asset: &SpriteAsset) -> Occupancy {
@@ -77,11 +84,14 @@ impl Occupancy {
         let (_, rows) = asset.size();
         let g = grid_cells(asset.size().0);
         let cell = 2.0 * radius / g as f32;
-        let gy = ((height / cell).ceil() as usize).max(1);
+        // `height / cell` is at least 0 and may be +∞ (a denormal radius): the cast saturates.
+        let cubic = ((height / cell).ceil() as usize).max(1);
+        let (gy, cell_y) =
+            if cubic <= MAX_ASPECT * g { (cubic, cell) } else { (MAX_ASPECT * g, height / (MAX_ASPECT * g) as f32) };
         let runs: Vec<Vec<Vec<Run>>> = par_map(base.len(), |k| view_runs(base[k], radius));
         let axes: Vec<Vec3> = (0..base.len()).map(|k| super::silhouette::frame(yaw_of(k, base.len())).0).collect();
         let layers = par_map(gy, |l| {
-            let y = (l as f32 + 0.5) * cell;
+            let y = (l as f32 + 0.5) * cell_y;
             let row = ((y / height * rows as f32) as usize).min(rows - 1);
             let mut layer = vec![false; g * g];
             for iz in 0..g {
@@ -97,7 +107,7 @@ impl Occupancy {
             layer
         });
         let dist = chebyshev(&layers.concat(), g, gy);
-        Occupancy { radius, height, g, gy, cell, dist }
+        Occupancy { radius, height, g, gy, cell, cell_y, dist }
     }
 
     /// The cell size, metres (object units).
@@ -122,7 +132,7 @@ impl Occupancy {
     pub fn free(&self, p: Vec3) -> Option<u8> {
         let fx = (p.x + self.radius) / self.cell;
         let fz = (p.z + self.radius) / self.cell;
-        let fy = p.y / self.cell;
+        let fy = p.y / self.cell_y;
         if !(fx >= 0.0 && fz >= 0.0 && fy >= 0.0) {
             return None;
         }
@@ -159,14 +169,33 @@ impl Occupancy {
             t0 = t0.max(ta.min(tb));
             t1 = t1.min(ta.max(tb));
         }
-        let step = 0.75 * self.cell;
+        // The length along the segment that moves it at most one cell on every axis: for
+        // cubic cells the cell itself (at least that), for taller ones the shorter of the
+        // cell's width across and its height up, as the segment runs.
+        let unit = if self.cell_y == self.cell {
+            self.cell
+        } else {
+            let across = self.cell / dir.x.abs().max(dir.z.abs());
+            across.min(self.cell_y / dir.y.abs())
+        };
+        if !(unit > 0.0) {
+            // Cells of no width (a radius so small that 2R / g is 0): nothing to march.
+            return false;
+        }
+        let step = 0.75 * unit;
         let mut t = t0;
         while t <= t1 {
-            match self.free(from + dir * t) {
+            let next = match self.free(from + dir * t) {
                 Some(0) => return true,
-                Some(d) => t += step.max((d as f32 - 1.0) * self.cell),
-                None => t += step,
+                Some(d) => t + step.max((d as f32 - 1.0) * unit),
+                None => t + step,
+            };
+            if !(next > t) {
+                // A step below t's precision (cells far smaller than the segment): the march
+                // would not move.
+                return false;
             }
+            t = next;
         }
         false
     }
@@ -276,11 +305,45 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
 mod tests {
     use super::*;
 
+    /// An asset of 4 opaque views, 8 × 16 texels, on a support of `radius` and `height`.
+    fn opaque_asset(radius: f32, height: f32) -> SpriteAsset {
+        let view = View::from_rows(8, 16, &[[0.5, 0.5, 0.5, 1.0]; 8 * 16], None, None);
+        SpriteAsset {
+            dir: "test".into(),
+            radius,
+            height,
+            views: vec![vec![view]; 4],
+            map_resolution: 8,
+            has_normal: false,
+            has_depth: false,
+            notes: Vec::new(),
+            derived: Default::default(),
+        }
+    }
+
+    #[test]
+    fn a_thin_support_gets_tall_cells_not_a_huge_grid() {
+        // A support as wide as it is tall keeps cubic cells.
+        let o = Occupancy::build(&opaque_asset(0.6, 2.2));
+        assert_eq!((o.g, o.gy, o.cell_y), (8, 15, o.cell));
+        // Thin ones (a radius of 1e-30 overflowed the grid's capacity; 1e-6 took minutes):
+        // at most MAX_ASPECT grid widths of layers, and marches that end, blocked inside.
+        for radius in [1e-6, 1e-30, 1e-45] {
+            let o = Occupancy::build(&opaque_asset(radius, 2.0));
+            assert_eq!(o.gy, MAX_ASPECT * o.g, "radius {radius}");
+            assert_eq!(o.cell_y, 2.0 / (MAX_ASPECT * o.g) as f32);
+            let inside = o.blocked(Vec3::new(0.0, 0.1, 0.0), Vec3::new(0.0, 1.9, 0.0));
+            assert_eq!(inside, o.cell > 0.0, "radius {radius}: blocked up the axis where cells have width");
+            assert!(!o.blocked(Vec3::new(1.0, 0.1, 0.0), Vec3::new(1.0, 1.9, 0.3)), "beside it");
+            let _ = o.blocked(Vec3::new(-1.0, 0.0, 0.0), Vec3::new(1.0, 2.0, 0.0));
+        }
+    }
+
     fn grid() -> Occupancy {
         // 4×4 cells across, 4 up; one occupied cell in the middle of layer 1.
         let mut occupied = vec![false; 64];
         occupied[(16) + 4 + 1] = true; // iy = 1, iz = 1, ix = 1
-        Occupancy { radius: 1.0, height: 2.0, g: 4, gy: 4, cell: 0.5, dist: chebyshev(&occupied, 4, 4) }
+        Occupancy { radius: 1.0, height: 2.0, g: 4, gy: 4, cell: 0.5, cell_y: 0.5, dist: chebyshev(&occupied, 4, 4) }
     }
 
     #[test]
@@ -308,8 +371,15 @@ mod tests {
         // A random-ish grid: the skipping march agrees with a plain march every ¼ cell.
         let (g, gy) = (12, 10);
         let occupied: Vec<bool> = (0..g * g * gy).map(|i| (i * 7919 + 13) % 97 < 4).collect();
-        let o =
-            Occupancy { radius: 1.0, height: 10.0 / 6.0, g, gy, cell: 2.0 / 12.0, dist: chebyshev(&occupied, g, gy) };
+        let o = Occupancy {
+            radius: 1.0,
+            height: 10.0 / 6.0,
+            g,
+            gy,
+            cell: 2.0 / 12.0,
+            cell_y: 2.0 / 12.0,
+            dist: chebyshev(&occupied, g, gy),
+        };
         let mut rng = crate::scene::SplitMix64(5);
         let mut p =
             || Vec3::new(rng.unit() as f32 * 2.0 - 1.0, rng.unit() as f32 * 1.66, rng.unit() as f32 * 2.0 - 1.0);
