@@ -44,6 +44,22 @@ pub enum Error {
     Other(String),
 }
 
+/// Whether an I/O error of this kind is the fault of the path given (exit status 2).
+fn bad_path(kind: std::io::ErrorKind) -> bool {
+    use std::io::ErrorKind::*;
+    matches!(kind, NotFound | IsADirectory | NotADirectory | PermissionDenied | InvalidInput | InvalidFilename)
+}
+
+/// A number as an error message shows it: in full, but in exponent form where that would
+/// be long (`1e300`, not three hundred digits).
+pub fn show_number(v: f64) -> String {
+    if v != 0.0 && !(1e-4..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 fn location(line: Option<usize>) -> String {
     line.map(|l| format!(":{l}")).unwrap_or_default()
 }
@@ -54,7 +70,9 @@ impl Error {
         match self {
             Error::Other(_) => 1,
             Error::Referenced { source, .. } => source.exit_code(),
-            Error::Io { source, .. } if source.kind() != std::io::ErrorKind::NotFound => 1,
+            // A path that names nothing, or the wrong kind of thing, is bad input; a failing
+            // disk (full, interrupted, ...) is not.
+            Error::Io { source, .. } if !bad_path(source.kind()) => 1,
             _ => 2,
         }
     }
@@ -77,3 +95,29 @@ impl Error {
 
 /// Result with the crate's error.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::ErrorKind;
+
+    #[test]
+    fn a_path_of_the_wrong_kind_is_bad_input() {
+        let io = |kind: ErrorKind| Error::io(Path::new("x"), std::io::Error::from(kind)).exit_code();
+        for kind in
+            [ErrorKind::NotFound, ErrorKind::IsADirectory, ErrorKind::NotADirectory, ErrorKind::PermissionDenied]
+        {
+            assert_eq!(io(kind), 2, "{kind:?}");
+        }
+        for kind in [ErrorKind::StorageFull, ErrorKind::Interrupted, ErrorKind::Other] {
+            assert_eq!(io(kind), 1, "{kind:?}");
+        }
+        let referenced = Error::Referenced {
+            path: "scene.toml".into(),
+            line: Some(3),
+            what: "[[sprite]] `asset`".into(),
+            source: Box::new(Error::io(Path::new("a"), std::io::Error::from(ErrorKind::NotADirectory))),
+        };
+        assert_eq!(referenced.exit_code(), 2);
+    }
+}

@@ -6,7 +6,7 @@
 
 use crate::asset::SpriteAsset;
 use crate::background::{Panorama, TiledTexture};
-use crate::error::{Error, Result};
+use crate::error::{show_number, Error, Result};
 use crate::shade::Mode;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -313,14 +313,21 @@ pub fn read_text(path: &Path) -> Result<String> {
         ));
     }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    String::from_utf8(bytes).map_err(|e| Error::invalid(path, format!("not UTF-8 text: {e}")))
+    String::from_utf8(bytes).map_err(|e| {
+        // At the line of the first bad byte.
+        let at = e.utf8_error().valid_up_to();
+        let line = e.as_bytes()[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+        Error::Invalid { path: path.to_path_buf(), line: Some(line), message: format!("not UTF-8 text: {e}") }
+    })
 }
 
 /// Checks values of one table; errors carry the line of the key, or of the table.
 struct Checker<'a> {
     path: &'a Path,
     text: &'a str,
-    line: usize,
+    /// Where the table starts (a byte offset): its line is counted only for an error, since
+    /// counting it for every table made a scene of many tables load in quadratic time.
+    start: usize,
     what: String,
 }
 
@@ -334,7 +341,8 @@ impl Checker<'_> {
 
     /// The line of the table's `key` (`key_line`), or the table's own where it is not found.
     fn line_of(&self, key: &str) -> usize {
-        key_line(self.text, self.line, key).unwrap_or(self.line)
+        let line = line_col(self.text, self.start).0;
+        key_line(self.text, line, key).unwrap_or(line)
     }
 
     /// `r`, its error (from a file the table's `key` names) told where the scene names it.
@@ -351,7 +359,7 @@ impl Checker<'_> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(self.err(key, format!("`{key}` must be a finite number, got {v}")))
+            Err(self.err(key, format!("`{key}` must be a finite number, got {}", show_number(v))))
         }
     }
 
@@ -360,7 +368,7 @@ impl Checker<'_> {
         if v >= lo && v <= hi {
             Ok(v)
         } else {
-            Err(self.err(key, format!("`{key}` must be in {lo}..={hi}, got {v}")))
+            Err(self.err(key, format!("`{key}` must be in {lo}..={hi}, got {}", show_number(v))))
         }
     }
 
@@ -369,7 +377,7 @@ impl Checker<'_> {
         if v > 0.0 {
             Ok(v)
         } else {
-            Err(self.err(key, format!("`{key}` must be greater than 0, got {v}")))
+            Err(self.err(key, format!("`{key}` must be greater than 0, got {}", show_number(v))))
         }
     }
 
@@ -386,7 +394,7 @@ impl Checker<'_> {
     }
 
     fn at<T>(&mut self, s: &Spanned<T>, what: String) -> &mut Self {
-        self.line = line_col(self.text, s.span().start).0;
+        self.start = s.span().start;
         self.what = what;
         self
     }
@@ -396,7 +404,7 @@ impl Checker<'_> {
 pub fn load(path: &Path) -> Result<Scene> {
     let text = read_text(path)?;
     let file: SceneFile = parse_toml(path, &text)?;
-    let mut ck = Checker { path, text: &text, line: 1, what: String::new() };
+    let mut ck = Checker { path, text: &text, start: 0, what: String::new() };
     let camera = check_camera(ck.at(&file.camera, "[camera]".into()), file.camera.get_ref())?;
     let (width, height) = match &file.output {
         Some(o) => check_output(ck.at(o, "[output]".into()), o.get_ref())?,
@@ -554,7 +562,11 @@ fn check_grove(
     if g.count > room {
         return Err(ck.err(
             "count",
-            format!("`count` = {} would exceed the limit of {MAX_SPRITES} sprites in a scene", g.count),
+            format!(
+                "`count` = {} would exceed the limit of {MAX_SPRITES} sprites in a scene ({} before this grove)",
+                g.count,
+                sprites.len()
+            ),
         ));
     }
     let mut a = [0.0; 4];
