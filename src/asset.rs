@@ -293,22 +293,42 @@ impl SpriteAsset {
             line: crate::scene::key_line(&text, 1, key),
             message: m,
         };
-        if !(f.radius.is_finite() && f.radius > 0.0 && f.radius < 1e6) {
-            return Err(bad("radius", format!("`radius` must be a finite number in (0, 1e6), got {}", f.radius)));
+        if !(f.radius.is_finite() && f.radius as f32 > 0.0 && f.radius < 1e6) {
+            return Err(bad(
+                "radius",
+                format!("`radius` must be a finite number in (0, 1e6), got {}", crate::error::show_number(f.radius)),
+            ));
         }
-        if !(f.height.is_finite() && f.height > 0.0 && f.height < 1e6) {
-            return Err(bad("height", format!("`height` must be a finite number in (0, 1e6), got {}", f.height)));
+        if !(f.height.is_finite() && f.height as f32 > 0.0 && f.height < 1e6) {
+            return Err(bad(
+                "height",
+                format!("`height` must be a finite number in (0, 1e6), got {}", crate::error::show_number(f.height)),
+            ));
         }
         if f.views < 1 || f.views > MAX_VIEWS as i64 {
             return Err(bad("views", format!("`views` must be in 1..={MAX_VIEWS}, got {}", f.views)));
         }
         let k = f.views as usize;
+        // The file patterns checked here, at their lines (as a view is loaded, an error
+        // could name only the file).
+        for (key, pattern) in [("albedo", Some(&f.albedo)), ("normal", f.normal.as_ref()), ("depth", f.depth.as_ref())]
+        {
+            if let Some(Err(m)) = pattern.map(|p| expand(p, 0)) {
+                return Err(bad(key, m));
+            }
+        }
         let depth_range = match (&f.depth, f.depth_range) {
             (Some(_), None) => return Err(bad("depth", "`depth` is given but `depth_range` is missing".into())),
-            (_, Some([a, b])) if !(a.is_finite() && b.is_finite() && a < b) => {
+            // Bounded as the radius is: beyond, lo and hi (or hi − lo) overflow f32 and every
+            // depth decodes to ±∞ or NaN (a morph of such views came out empty).
+            (_, Some([a, b])) if !(a.abs() <= 1e6 && b.abs() <= 1e6 && (a as f32) < (b as f32)) => {
                 return Err(bad(
                     "depth_range",
-                    format!("`depth_range` must be two finite numbers [lo, hi] with lo < hi, got [{a}, {b}]"),
+                    format!(
+                        "`depth_range` must be two numbers [lo, hi] within -1e6..=1e6 with lo < hi, got [{}, {}]",
+                        crate::error::show_number(a),
+                        crate::error::show_number(b)
+                    ),
                 ))
             }
             (_, r) => r.unwrap_or([0.0, 1.0]),
@@ -349,28 +369,34 @@ impl SpriteAsset {
     }
 }
 
-/// Expands `{k}` / `{k:0N}` in a file-name pattern.
+/// Expands every `{k}` / `{k:0N}` in a file-name pattern (at least one).
 pub fn expand(pattern: &str, k: usize) -> std::result::Result<String, String> {
-    let Some(open) = pattern.find("{k") else {
+    if !pattern.contains("{k") {
         return Err(format!("file pattern `{pattern}` has no `{{k}}` or `{{k:02}}` placeholder for the view index"));
-    };
-    let close = pattern[open..]
-        .find('}')
-        .map(|c| c + open)
-        .ok_or_else(|| format!("file pattern `{pattern}`: unclosed `{{`"))?;
-    let spec = &pattern[open + 2..close];
-    let num = match spec {
-        "" => k.to_string(),
-        s if s.starts_with(":0") => {
-            let w: usize = s[2..].parse().map_err(|_| format!("file pattern `{pattern}`: bad width `{s}`"))?;
-            if w > 16 {
-                return Err(format!("file pattern `{pattern}`: width {w} is too large"));
+    }
+    let (mut out, mut rest) = (String::new(), pattern);
+    while let Some(open) = rest.find("{k") {
+        let close = rest[open..]
+            .find('}')
+            .map(|c| c + open)
+            .ok_or_else(|| format!("file pattern `{pattern}`: unclosed `{{`"))?;
+        let num = match &rest[open + 2..close] {
+            "" => k.to_string(),
+            s if s.starts_with(":0") => {
+                let w: usize = s[2..].parse().map_err(|_| format!("file pattern `{pattern}`: bad width `{s}`"))?;
+                if w > 16 {
+                    return Err(format!("file pattern `{pattern}`: width {w} is too large"));
+                }
+                format!("{k:0w$}")
             }
-            format!("{k:0w$}")
-        }
-        s => return Err(format!("file pattern `{pattern}`: unknown format `{s}`; expected `{{k}}` or `{{k:02}}`")),
-    };
-    Ok(format!("{}{}{}", &pattern[..open], num, &pattern[close + 1..]))
+            s => return Err(format!("file pattern `{pattern}`: unknown format `{s}`; expected `{{k}}` or `{{k:02}}`")),
+        };
+        out.push_str(&rest[..open]);
+        out.push_str(&num);
+        rest = &rest[close + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
 }
 
 fn load_view(
@@ -441,10 +467,12 @@ pub fn decode_png(path: &Path) -> Result<image::DynamicImage> {
     limits.max_alloc = Some(1 << 30);
     reader.limits(limits);
     reader.decode().map_err(|e| {
-        Error::image(
-            path,
-            format!("cannot be decoded as PNG (images may be at most {MAX_VIEW_SIDE}x{MAX_VIEW_SIDE}): {e}"),
-        )
+        // The bound is named only where it is the cause (not for a truncated file or a bad CRC).
+        let hint = match e {
+            image::ImageError::Limits(_) => format!(" (images may be at most {MAX_VIEW_SIDE}x{MAX_VIEW_SIDE})"),
+            _ => String::new(),
+        };
+        Error::image(path, format!("cannot be decoded as PNG{hint}: {e}"))
     })
 }
 
@@ -490,6 +518,8 @@ mod tests {
         assert_eq!(expand("v{k}.png", 12).unwrap(), "v12.png");
         assert!(expand("albedo.png", 1).is_err());
         assert!(expand("a{k:x}.png", 1).is_err());
+        assert_eq!(expand("v{k:02}_{k}.png", 7).unwrap(), "v07_7.png", "every placeholder");
+        assert!(expand("v{k}_{k:x}.png", 7).is_err(), "a bad second placeholder");
     }
 
     fn column_view(alpha: &[f32]) -> View {

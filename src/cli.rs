@@ -221,7 +221,7 @@ pub struct ShadeArgs {
     pub lights: Vec<[f32; 7]>,
     /// Ambient term.
     #[arg(long, default_value_t = 0.15)]
-    pub ambient: f32,
+    pub ambient: f64,
     /// Shading mode: see `spritewalk modes`.
     #[arg(long, value_parser = parse_mode, default_value = "cylinder")]
     pub mode: Mode,
@@ -299,16 +299,38 @@ pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
     }
 }
 
-/// `X,Y,Z,E` or `X,Y,Z,E,R,G,B`.
+/// `X,Y,Z,E` or `X,Y,Z,E,R,G,B`, within a scene's bounds for a light: |X|, |Y|, |Z| ≤ 1e9,
+/// E in 0..=1e9, R, G, B in 0..=1e6 (beyond them, f32 overflows in the shading).
 pub fn parse_light(s: &str) -> std::result::Result<[f32; 7], String> {
     let v = numbers(s, "X,Y,Z,E or X,Y,Z,E,R,G,B")?;
-    let v: Vec<f32> = v.into_iter().map(|x| x as f32).collect();
-    match v[..] {
-        [x, y, z, e] if e >= 0.0 => Ok([x, y, z, e, 1.0, 1.0, 1.0]),
-        [x, y, z, e, r, g, b] if e >= 0.0 && r >= 0.0 && g >= 0.0 && b >= 0.0 => Ok([x, y, z, e, r, g, b]),
-        [_, _, _, _] | [_, _, _, _, _, _, _] => Err(format!("`{s}`: intensity and colour must not be negative")),
-        _ => Err(format!("`{s}`: expected X,Y,Z,E or X,Y,Z,E,R,G,B")),
+    if v.len() != 4 && v.len() != 7 {
+        return Err(format!("`{s}`: expected X,Y,Z,E or X,Y,Z,E,R,G,B"));
     }
+    let bounds = [(-1e9, 1e9), (-1e9, 1e9), (-1e9, 1e9), (0.0, 1e9), (0.0, 1e6), (0.0, 1e6), (0.0, 1e6)];
+    if v.iter().zip(bounds).any(|(&x, (lo, hi))| !(lo..=hi).contains(&x)) {
+        return Err(format!("`{s}` is out of range: |X|, |Y|, |Z| <= 1e9, E in 0..=1e9, R, G, B in 0..=1e6"));
+    }
+    let v: Vec<f32> = v.into_iter().map(|x| x as f32).collect();
+    Ok(match v[..] {
+        [x, y, z, e] => [x, y, z, e, 1.0, 1.0, 1.0],
+        _ => std::array::from_fn(|i| v[i]),
+    })
+}
+
+/// An error message as the terminal should get it: control characters (an escape sequence
+/// quoted from a file) escaped, and each line cut at `MAX_MESSAGE_LINE` characters (a key
+/// 100,000 characters long is named in full by the TOML reader).
+pub fn printable(message: &str) -> String {
+    const MAX_MESSAGE_LINE: usize = 300;
+    let line = |l: &str| {
+        let escaped: String =
+            l.chars().flat_map(|c| if c.is_control() { c.escape_default().collect() } else { vec![c] }).collect();
+        match escaped.char_indices().nth(MAX_MESSAGE_LINE) {
+            Some((at, _)) => format!("{}…", &escaped[..at]),
+            None => escaped,
+        }
+    };
+    message.lines().map(line).collect::<Vec<_>>().join("\n")
 }
 
 /// Runs the command line; returns the process exit status.
@@ -324,7 +346,7 @@ pub fn main() -> i32 {
     }))) {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("spritewalk: error: {e}");
+            eprintln!("spritewalk: error: {}", printable(&e.to_string()));
             e.exit_code()
         }
     }
@@ -388,7 +410,23 @@ fn walk(a: WalkArgs) -> Result<()> {
     }
 }
 
+/// Checks an output PNG's path before the work that makes it: its folder must exist, and a
+/// name with an extension must end in `.png` (the file is PNG whatever it is called).
+pub fn check_png_out(path: &Path) -> Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        return Err(Error::Usage(format!("--out {}: the folder {} does not exist", path.display(), dir.display())));
+    }
+    match path.extension().and_then(|e| e.to_str()) {
+        Some(e) if !e.eq_ignore_ascii_case("png") => {
+            Err(Error::Usage(format!("--out {}: the output is a PNG file; name it *.png", path.display())))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn render(a: RenderArgs) -> Result<()> {
+    check_png_out(&a.out)?;
     let scene = load_scene(&a.scene)?;
     let mut cam = Camera::from_start(&scene.camera);
     if let Some((x, z, yaw)) = a.camera {
@@ -451,9 +489,22 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
 }
 
 fn shade(a: ShadeArgs) -> Result<()> {
-    if !a.yaw.is_finite() || !a.ambient.is_finite() || a.ambient < 0.0 {
-        return Err(Error::Usage("--yaw and --ambient must be finite numbers, --ambient not negative".into()));
+    // The bounds a scene file has for the same values.
+    if !(a.yaw.abs() <= 1e6) || !(0.0..=1e3).contains(&a.ambient) {
+        return Err(Error::Usage(format!(
+            "--yaw must be within -1e6..=1e6 degrees and --ambient within 0..=1000, got {} and {}",
+            crate::error::show_number(a.yaw),
+            crate::error::show_number(a.ambient)
+        )));
     }
+    if a.lights.len() > crate::scene::MAX_LIGHTS {
+        return Err(Error::Usage(format!(
+            "{} --light flags; at most {} are allowed",
+            a.lights.len(),
+            crate::scene::MAX_LIGHTS
+        )));
+    }
+    check_png_out(&a.out)?;
     let asset = crate::asset::SpriteAsset::load(&a.sprite)?;
     for n in &asset.notes {
         eprintln!("note: {n}");
@@ -463,7 +514,7 @@ fn shade(a: ShadeArgs) -> Result<()> {
         .iter()
         .map(|l| crate::frame::object_light(glam::Vec3::new(l[0], l[1], l[2]), l[3], glam::Vec3::new(l[4], l[5], l[6])))
         .collect();
-    let img = crate::frame::shade_sprite(&asset, a.yaw.to_radians(), &lights, a.ambient, a.mode, !a.no_morph);
+    let img = crate::frame::shade_sprite(&asset, a.yaw.to_radians(), &lights, a.ambient as f32, a.mode, !a.no_morph);
     img.save_png(&a.out)?;
     eprintln!("shaded {} at yaw {}° ({}) -> {}", a.sprite.display(), a.yaw, a.mode.name(), a.out.display());
     Ok(())
@@ -483,6 +534,21 @@ mod tests {
         assert!(parse_size("640").is_err());
         assert_eq!(parse_light("1,2,3,0.5"), Ok([1.0, 2.0, 3.0, 0.5, 1.0, 1.0, 1.0]));
         assert!(parse_light("1,2,3,-1").is_err());
+        assert_eq!(parse_light("1,2,3,0.5,0,0.5,1e6"), Ok([1.0, 2.0, 3.0, 0.5, 0.0, 0.5, 1e6]));
+        // A scene's bounds: an intensity of 1e39 (∞ as f32) lit nothing, 1e20 left black
+        // terminators in `normalmap`.
+        for bad in ["1,2,3,1e39", "1,2,3,2e9", "1,2,3,1,2e6,0,0", "2e9,0,0,1", "1,2,3", "1,2,3,1,1,1"] {
+            assert!(parse_light(bad).is_err(), "{bad}");
+        }
+        assert_eq!(crate::error::show_number(1e300), "1e300");
+        assert_eq!(printable("a \u{1b}[31mkey"), "a \\u{1b}[31mkey");
+        assert_eq!(printable(&"k".repeat(1000)).chars().count(), 301);
+        assert_eq!(printable("two\nlines"), "two\nlines");
+        assert!(check_png_out(Path::new("frame.png")).is_ok());
+        assert!(check_png_out(Path::new("frame")).is_ok());
+        assert!(check_png_out(Path::new("frame.jpg")).is_err());
+        assert!(check_png_out(Path::new("/no/such/folder/frame.png")).is_err());
+        assert_eq!(crate::error::show_number(-2.5), "-2.5");
         assert!(parse_mode("cylinder").is_ok() && parse_mode("nope").is_err());
     }
 }
