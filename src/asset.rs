@@ -286,7 +286,7 @@ impl SpriteAsset {
     pub fn load(dir: &Path) -> Result<SpriteAsset> {
         let toml_path = dir.join("sprite.toml");
         let text = read_text(&toml_path)?;
-        let f: SpriteFile = parse_toml(&toml_path, &text)?;
+        let mut f: SpriteFile = parse_toml(&toml_path, &text)?;
         // At the key's line where it is written plainly (top-level keys: from line 1).
         let bad = |key: &str, m: String| Error::Invalid {
             path: toml_path.clone(),
@@ -317,8 +317,26 @@ impl SpriteAsset {
                 return Err(bad(key, m));
             }
         }
+        // An optional layer named but missing for some view is left out, with a note, as if
+        // it were not named (SPEC §2: a missing optional layer switches off what needs it,
+        // never an error); a file that is there but bad is still an error.
+        let mut missing = Vec::new();
+        for (key, layer) in [("normal", &mut f.normal), ("depth", &mut f.depth)] {
+            let absent = layer
+                .as_ref()
+                .and_then(|p| (0..k).map(|v| dir.join(expand(p, v).unwrap_or_default())).find(|p| !p.exists()));
+            if let Some(path) = absent {
+                missing.push(format!(
+                    "{}: the {key} layer's {} is missing, so the layer is left out",
+                    dir.display(),
+                    path.display()
+                ));
+                *layer = None;
+            }
+        }
         let depth_range = match (&f.depth, f.depth_range) {
-            (Some(_), None) => return Err(bad("depth", "`depth` is given but `depth_range` is missing".into())),
+            // The support's own depth, −R..R from the axis plane (what `bake` writes).
+            (Some(_), None) => [-f.radius, f.radius],
             // Bounded as the radius is: beyond, lo and hi (or hi − lo) overflow f32 and every
             // depth decodes to ±∞ or NaN (a morph of such views came out empty).
             (_, Some([a, b])) if !(a.abs() <= 1e6 && b.abs() <= 1e6 && (a as f32) < (b as f32)) => {
@@ -345,7 +363,7 @@ impl SpriteAsset {
             Some(m) if (1..=65536).contains(&m) => m as usize,
             Some(m) => return Err(bad("map_resolution", format!("`map_resolution` must be in 1..=65536, got {m}"))),
         };
-        let mut notes = Vec::new();
+        let mut notes = missing;
         let name = dir.display();
         if f.normal.is_none() {
             notes.push(format!("{name}: no normal layer: mode `normalmap` falls back to `cylinder` for this sprite"));

@@ -51,8 +51,9 @@ pub enum Command {
     Timedemo(TimedemoArgs),
     /// Shade one sprite seen from a yaw, at the asset's resolution, to a PNG.
     Shade(ShadeArgs),
-    /// Ray-cast a built-in object (column, tree, statue, sphere) into a sprite asset, or
-    /// write the procedural `panorama` or `ground` texture.
+    /// Ray-cast a built-in object (column, tree, statue, sphere) into a sprite asset (or,
+    /// with --truth, the lit truth of one view), or write the procedural `panorama` or
+    /// `ground` texture.
     Bake(BakeArgs),
     /// The run-time-against-error report: table and plot.
     Tradeoff(TradeoffArgs),
@@ -247,6 +248,23 @@ pub struct BakeArgs {
     /// objects, 4096 for the panorama, 512 for the ground.
     #[arg(long)]
     pub width: Option<usize>,
+    /// Instead of an asset, the lit truth of one view (SPEC §6) to the PNG file `--out`: the
+    /// object ray-cast at `--yaw`, lit by the `--light`s (object frame, as `shade`'s) with
+    /// its exact normals, the image `shade` approximates.
+    #[arg(long)]
+    pub truth: bool,
+    /// With --truth: the viewing yaw in degrees (object frame).
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.0)]
+    pub yaw: f64,
+    /// With --truth: a light X,Y,Z,E or X,Y,Z,E,R,G,B; repeat for more.
+    #[arg(long = "light", value_parser = parse_light, allow_hyphen_values = true)]
+    pub lights: Vec<[f32; 7]>,
+    /// With --truth: the ambient term.
+    #[arg(long, default_value_t = 0.15)]
+    pub ambient: f64,
+    /// With --truth: the object shadows itself.
+    #[arg(long)]
+    pub shadows: bool,
 }
 
 #[derive(Args, Debug)]
@@ -358,6 +376,7 @@ fn run(cmd: Command) -> Result<()> {
         Command::Render(a) => render(a),
         Command::Timedemo(a) => timedemo(a),
         Command::Shade(a) => shade(a),
+        Command::Bake(a) if a.truth => bake_truth(a),
         Command::Bake(a) => {
             let width = a.width.unwrap_or_else(|| crate::bake::default_width(&a.object));
             crate::bake::bake_cli(&a.object, &a.out, a.views, width)
@@ -488,22 +507,60 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
     Ok(())
 }
 
-fn shade(a: ShadeArgs) -> Result<()> {
-    // The bounds a scene file has for the same values.
-    if !(a.yaw.abs() <= 1e6) || !(0.0..=1e3).contains(&a.ambient) {
+/// `bake OBJECT --truth`: the lit truth of one view, the size of the object's baked views.
+fn bake_truth(a: BakeArgs) -> Result<()> {
+    let obj = crate::bake::Object::from_name(&a.object)
+        .ok_or_else(|| Error::Usage(format!("--truth needs an object, not `{}`", a.object)))?;
+    check_view_values(a.yaw, a.ambient, a.lights.len())?;
+    check_png_out(&a.out)?;
+    let width = a.width.unwrap_or(256);
+    if !(1..=4096).contains(&width) {
+        return Err(Error::Usage(format!("--width must be in 1..=4096, got {width}")));
+    }
+    let height = crate::bake::view_height(obj.radius(), obj.height(), width);
+    let lights: Vec<_> = a
+        .lights
+        .iter()
+        .map(|l| crate::bake::TruthLight {
+            position: glam::Vec3::new(l[0], l[1], l[2]),
+            intensity: l[3],
+            color: glam::Vec3::new(l[4], l[5], l[6]),
+        })
+        .collect();
+    let (yaw, ambient) = (a.yaw.to_radians() as f32, a.ambient as f32);
+    let img = crate::bake::render_truth(
+        obj,
+        yaw,
+        width,
+        height,
+        &lights,
+        ambient,
+        a.shadows,
+        crate::bake::BAKE_SUPERSAMPLING,
+    );
+    img.save_png(&a.out)?;
+    eprintln!("truth of {} at yaw {}° -> {}", obj.name(), a.yaw, a.out.display());
+    Ok(())
+}
+
+/// A view's yaw (degrees), ambient term and light count within a scene's bounds.
+fn check_view_values(yaw: f64, ambient: f64, lights: usize) -> Result<()> {
+    if !(yaw.abs() <= 1e6) || !(0.0..=1e3).contains(&ambient) {
         return Err(Error::Usage(format!(
             "--yaw must be within -1e6..=1e6 degrees and --ambient within 0..=1000, got {} and {}",
-            crate::error::show_number(a.yaw),
-            crate::error::show_number(a.ambient)
+            crate::error::show_number(yaw),
+            crate::error::show_number(ambient)
         )));
     }
-    if a.lights.len() > crate::scene::MAX_LIGHTS {
-        return Err(Error::Usage(format!(
-            "{} --light flags; at most {} are allowed",
-            a.lights.len(),
-            crate::scene::MAX_LIGHTS
-        )));
+    if lights > crate::scene::MAX_LIGHTS {
+        return Err(Error::Usage(format!("{lights} --light flags; at most {} are allowed", crate::scene::MAX_LIGHTS)));
     }
+    Ok(())
+}
+
+fn shade(a: ShadeArgs) -> Result<()> {
+    // The bounds a scene file has for the same values.
+    check_view_values(a.yaw, a.ambient, a.lights.len())?;
     check_png_out(&a.out)?;
     let asset = crate::asset::SpriteAsset::load(&a.sprite)?;
     for n in &asset.notes {

@@ -155,6 +155,65 @@ fn sprite_asset_errors() {
 }
 
 #[test]
+fn a_missing_optional_layer_is_left_out_with_a_note() {
+    // SPEC §2: a missing optional layer switches off what needs it, with a note, never an
+    // error: a normal layer named but missing for one view, and a depth layer without its
+    // range (read as the support's −R..R).
+    let dir = temp_dir("missinglayer");
+    let sprite = dir.join("sprite");
+    write_sprite(&sprite, 8, 16, 3, true);
+    std::fs::remove_file(sprite.join("normal_01.png")).unwrap();
+    edit_toml(&sprite, "depth_range = [-0.5, 0.5]\n", "");
+    let out = dir.join("o.png");
+    let o = run(&[
+        "shade",
+        sprite.to_str().unwrap(),
+        "--yaw",
+        "30",
+        "--light",
+        "1,1,1,1",
+        "--mode",
+        "normalmap",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{e}");
+    assert!(e.contains("normal_01.png is missing") && e.contains("falls back to `cylinder`"), "{e}");
+    assert!(image::open(&out).is_ok());
+    // The same view shaded with the range written as the default gives the same image.
+    edit_toml(&sprite, "views = 3", "views = 3\ndepth_range = [-0.5, 0.5]");
+    let out2 = dir.join("o2.png");
+    let mut args: Vec<&str> = vec!["shade", sprite.to_str().unwrap(), "--yaw", "30", "--light", "1,1,1,1"];
+    args.extend(["--mode", "normalmap", "--out", out2.to_str().unwrap()]);
+    assert_eq!(run(&args).status.code(), Some(0));
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&out2).unwrap());
+}
+
+#[test]
+fn bake_truth_writes_the_lit_view() {
+    // SPEC §6: `bake` also renders the lit truth of a view, the size of the baked views.
+    let dir = temp_dir("truth");
+    let png = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let truth = |out: &str, extra: &[&str]| {
+        let mut args = vec!["bake", "sphere", "--truth", "--yaw", "30", "--width", "32", "--out", out];
+        args.extend(extra);
+        run(&args)
+    };
+    let (dark, lit, shadowed) = (png("dark.png"), png("lit.png"), png("shadowed.png"));
+    assert_eq!(truth(&dark, &[]).status.code(), Some(0));
+    assert_eq!(truth(&lit, &["--light", "2,2,1,1"]).status.code(), Some(0));
+    assert_eq!(truth(&shadowed, &["--light", "2,2,1,1", "--shadows"]).status.code(), Some(0));
+    let (d, l) = (image::open(&dark).unwrap().to_rgba8(), image::open(&lit).unwrap().to_rgba8());
+    assert_eq!(d.width(), 32);
+    assert_eq!(d.dimensions(), l.dimensions());
+    let sum = |i: &image::RgbaImage| i.pixels().map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum::<u64>();
+    assert!(sum(&l) > sum(&d), "a light brightens the view");
+    let o = run(&["bake", "panorama", "--truth", "--out", &png("p.png")]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+#[test]
 fn huge_png_header_is_refused_before_allocating() {
     bad_sprite(
         "hugepng",
