@@ -156,11 +156,13 @@ pub fn run(
     let mut r = Renderer::new(scene);
     r.options = options;
     let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
-    // One warm-up frame: builds the shading maps and touches the textures.
+    // One warm-up frame, at the path's frame 0: builds the shading maps and touches the
+    // textures. The timed frames are the path's frames 1..=frames, so that none of them has
+    // the warm-up's camera (which found every morph and map it needed already made).
     r.render_into(scene, &camera_at(scene, path, 0), &mut pm);
     let (mut times, mut stages) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
     for i in 0..frames {
-        let cam = camera_at(scene, path, i);
+        let cam = camera_at(scene, path, i + 1);
         let t = Instant::now();
         r.render_into(scene, &cam, &mut pm);
         times.push(t.elapsed().as_secs_f64() * 1000.0);
