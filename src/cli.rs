@@ -338,7 +338,7 @@ pub fn parse_light(s: &str) -> std::result::Result<[f32; 7], String> {
 /// An error message as the terminal should get it: control characters (an escape sequence
 /// quoted from a file) escaped, and each line cut at `MAX_MESSAGE_LINE` characters (a key
 /// 100,000 characters long is named in full by the TOML reader).
-pub fn printable(message: &str) -> String {
+fn printable(message: &str) -> String {
     const MAX_MESSAGE_LINE: usize = 300;
     let line = |l: &str| {
         let escaped: String =
@@ -431,7 +431,7 @@ fn walk(a: WalkArgs) -> Result<()> {
 
 /// Checks an output PNG's path before the work that makes it: its folder must exist, and a
 /// name with an extension must end in `.png` (the file is PNG whatever it is called).
-pub fn check_png_out(path: &Path) -> Result<()> {
+fn check_png_out(path: &Path) -> Result<()> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !dir.is_dir() {
         return Err(Error::Usage(format!("--out {}: the folder {} does not exist", path.display(), dir.display())));
@@ -513,10 +513,8 @@ fn bake_truth(a: BakeArgs) -> Result<()> {
         .ok_or_else(|| Error::Usage(format!("--truth needs an object, not `{}`", a.object)))?;
     check_view_values(a.yaw, a.ambient, a.lights.len())?;
     check_png_out(&a.out)?;
-    let width = a.width.unwrap_or(256);
-    if !(1..=4096).contains(&width) {
-        return Err(Error::Usage(format!("--width must be in 1..=4096, got {width}")));
-    }
+    let width = a.width.unwrap_or_else(|| crate::bake::default_width(&a.object));
+    crate::bake::check_sizes(1, width)?;
     let height = crate::bake::view_height(obj.radius(), obj.height(), width);
     let lights: Vec<_> = a
         .lights

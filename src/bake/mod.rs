@@ -130,7 +130,8 @@ pub fn sprite_toml(obj: Object, views: usize) -> String {
     )
 }
 
-fn check_sizes(views: usize, width: usize) -> Result<()> {
+/// `--views` and `--width` within their bounds (`Error::Usage` otherwise).
+pub fn check_sizes(views: usize, width: usize) -> Result<()> {
     if !(1..=MAX_VIEWS).contains(&views) {
         return Err(Error::Usage(format!("--views must be 1..={MAX_VIEWS}, got {views}")));
     }
