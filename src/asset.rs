@@ -324,7 +324,7 @@ impl SpriteAsset {
         for (key, layer) in [("normal", &mut f.normal), ("depth", &mut f.depth)] {
             let absent = layer
                 .as_ref()
-                .and_then(|p| (0..k).map(|v| dir.join(expand(p, v).unwrap_or_default())).find(|p| !p.exists()));
+                .and_then(|p| (0..k).filter_map(|v| expand(p, v).ok()).map(|n| dir.join(n)).find(|p| !p.exists()));
             if let Some(path) = absent {
                 missing.push(format!(
                     "{}: the {key} layer's {} is missing, so the layer is left out",
