@@ -68,7 +68,7 @@ impl Packer {
     }
 
     /// `pack_texel(p)`.
-    #[inline]
+    #[inline(always)]
     pub fn pack(&self, p: [f32; 4]) -> u32 {
         pack_with(self.t, self.cells, p)
     }
@@ -80,7 +80,7 @@ impl Default for Packer {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn pack_with(t: &[f32; 257], cells: &[u8], p: [f32; 4]) -> u32 {
     let code = |v: f32| {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };

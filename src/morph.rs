@@ -316,7 +316,15 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
             split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.depth));
         }
     }
-    let run = |t: Columns| warp_rows(sources, scale, with_normals, layers, p, t);
+    // The warped normals are summed only where the morph keeps them (they shape nothing
+    // else: the sources' normals give the depth slopes, which are read from the sources).
+    let run = |t: Columns| {
+        if layers.normals {
+            warp_rows::<true>(sources, scale, with_normals, layers, p, t)
+        } else {
+            warp_rows::<false>(sources, scale, with_normals, layers, p, t)
+        }
+    };
     let part_spans: Vec<Vec<Option<Span>>> = if targets.len() > 1 {
         use rayon::prelude::*;
         targets.into_par_iter().map(run).collect()
@@ -387,8 +395,9 @@ fn split_column<'a, 'b, T: 'a>(
     }
 }
 
-/// Warps and blends output rows t.r0..t.r1 (see `warp_views`); returns their spans.
-fn warp_rows(
+/// Warps and blends output rows t.r0..t.r1 (see `warp_views`); returns their spans. `N`:
+/// whether the warped normals are summed and blended (`layers.normals`).
+fn warp_rows<const N: bool>(
     sources: &[Source],
     scale: f32,
     with_normals: bool,
@@ -397,7 +406,7 @@ fn warp_rows(
     mut t: Columns,
 ) -> Vec<Option<Span>> {
     let w = sources[0].view.width;
-    let mut warps: Vec<RowWarp> = sources.iter().map(|s| RowWarp::new(s, w, scale, with_normals)).collect();
+    let mut warps: Vec<RowWarp<N>> = sources.iter().map(|s| RowWarp::new(s, w, scale, with_normals)).collect();
     let mut blend = Resolved::new(w);
     let mut weights = vec![0.0; w];
     let mut block = OutBlock::new(w, layers);
@@ -417,8 +426,8 @@ fn warp_rows(
                 continue;
             }
             blend.clear(lo, hi);
-            blend_views(&warps, p.z_tolerance, &mut weights, &mut blend);
-            fill_holes(&mut blend, p.max_hole, p.connect_slope);
+            blend_views::<N>(&warps, p.z_tolerance, &mut weights, &mut blend);
+            fill_holes::<N>(&mut blend, p.max_hole, p.connect_slope);
             block.write_row(&blend, k, scale);
         }
         block.flush(r0 - t.r0, rows, &mut t);
@@ -638,7 +647,8 @@ impl Sample {
 const MAX_NORMAL_SLOPE: f32 = 32.0;
 
 /// The warp of one source view into the in-between view, row by row.
-struct RowWarp<'a> {
+/// `N`: whether the fragments sum their normals (see `warp_rows`).
+struct RowWarp<'a, const N: bool> {
     view: &'a View,
     depth: &'a [f32],
     normal: Option<&'a [[f32; 3]]>,
@@ -671,7 +681,7 @@ struct RowWarp<'a> {
     res: Resolved,
 }
 
-impl<'a> RowWarp<'a> {
+impl<'a, const N: bool> RowWarp<'a, N> {
     fn new(s: &Source<'a>, w: usize, scale: f32, with_normals: bool) -> Self {
         let depth = s.view.depth.as_deref().expect("warp_views needs a depth layer in every source");
         let (sin, cos) = s.delta.sin_cos();
@@ -889,7 +899,7 @@ impl<'a> RowWarp<'a> {
 
     /// Splits the warped piece from `p0` to `p1` (x', z') into fragments per target texel;
     /// a piece whose order flips faces away from the in-between view and is dropped.
-    #[inline]
+    #[inline(always)]
     fn piece(&mut self, (x0, z0): (f32, f32), (x1, z1): (f32, f32), s: &Sample) {
         let (a, b) = (x0.max(0.0), x1.min(self.count.len() as f32));
         if !(b > a && x1 > x0) {
@@ -944,7 +954,9 @@ impl<'a> RowWarp<'a> {
         let (f, k) = (&mut self.cur, self.pend);
         for i in 0..3 {
             f.c[i] += s.c[i] * k;
-            f.n[i] += s.n[i] * k;
+            if N {
+                f.n[i] += s.n[i] * k;
+            }
         }
         self.pend = 0.0;
     }
@@ -987,7 +999,9 @@ impl<'a> RowWarp<'a> {
         f.z += g.z;
         for i in 0..3 {
             f.c[i] += g.c[i];
-            f.n[i] += g.n[i];
+            if N {
+                f.n[i] += g.n[i];
+            }
         }
     }
 
@@ -1016,7 +1030,7 @@ impl<'a> RowWarp<'a> {
                     let f = &frags[0];
                     (f.cov, f.c, f.n, f.z)
                 }
-                _ => visible_sum(&frags[..n as usize]),
+                _ => visible_sum::<N>(&frags[..n as usize]),
             };
             if cov > 0.0 {
                 *rz = z / cov;
@@ -1024,7 +1038,9 @@ impl<'a> RowWarp<'a> {
                 let k = *rcov / cov;
                 *rcol = [col[0] * k, col[1] * k, col[2] * k];
                 // The coverage-weighted mean normal (its length kept, see `View::normal`).
-                *rnrm = scale3(nrm, 1.0 / cov);
+                if N {
+                    *rnrm = scale3(nrm, 1.0 / cov);
+                }
             }
         }
     }
@@ -1033,7 +1049,7 @@ impl<'a> RowWarp<'a> {
 /// Coverage, colour, normal and depth sums of a target texel's fragments (more than one):
 /// front to back, each counting only where no nearer one covers it (see `RowWarp::resolve`).
 #[inline(never)]
-fn visible_sum(frags: &[Fragment]) -> (f32, [f32; 3], [f32; 3], f32) {
+fn visible_sum<const N: bool>(frags: &[Fragment]) -> (f32, [f32; 3], [f32; 3], f32) {
     let n = frags.len();
     let (mut cov, mut col, mut nrm, mut z) = (0.0f32, [0.0f32; 3], [0.0f32; 3], 0.0f32);
     let mut order = [0usize; FRAGMENTS];
@@ -1066,7 +1082,9 @@ fn visible_sum(frags: &[Fragment]) -> (f32, [f32; 3], [f32; 3], f32) {
             z += f.z * visible;
             for i in 0..3 {
                 col[i] += f.c[i] * visible;
-                nrm[i] += f.n[i] * visible;
+                if N {
+                    nrm[i] += f.n[i] * visible;
+                }
             }
         }
     }
@@ -1091,7 +1109,7 @@ struct Layer {
 /// the other; a view alone is taken as it is. A view's coverage counts with its presence
 /// min(1, 2·weight), so that the morph tends to the reference view as the fraction tends to
 /// 0 or 1 (no pop where `select` switches to the nearest view).
-fn blend_views(warps: &[RowWarp], tol: f32, weights: &mut [f32], out: &mut Resolved) {
+fn blend_views<const N: bool>(warps: &[RowWarp<N>], tol: f32, weights: &mut [f32], out: &mut Resolved) {
     let (lo, hi) = (out.lo, out.hi);
     // A view at a time over its texels, each folded into what the views before it left
     // (the same operations, in the same order, as a fold over the views a texel): `weights`
@@ -1112,13 +1130,17 @@ fn blend_views(warps: &[RowWarp], tol: f32, weights: &mut [f32], out: &mut Resol
             if !(cov * p > 0.0) {
                 continue;
             }
-            let v = Layer { cov: p * cov, col: scale3(*col, p), nrm: *nrm, z, w: wp.weight };
+            let v = Layer { cov: p * cov, col: scale3(*col, p), nrm: if N { *nrm } else { [0.0; 3] }, z, w: wp.weight };
             let m = if *w == 0.0 {
                 v
             } else {
-                fold_layer(Layer { cov: *ocov, col: *ocol, nrm: *onrm, z: *oz, w: *w }, v, tol)
+                let onrm = if N { *onrm } else { [0.0; 3] };
+                fold_layer::<N>(Layer { cov: *ocov, col: *ocol, nrm: onrm, z: *oz, w: *w }, v, tol)
             };
-            (*w, *ocov, *ocol, *onrm, *oz) = (m.w, m.cov, m.col, m.nrm, m.z);
+            (*w, *ocov, *ocol, *oz) = (m.w, m.cov, m.col, m.z);
+            if N {
+                *onrm = m.nrm;
+            }
         }
     }
     // How much of each texel some view sees as empty.
@@ -1132,7 +1154,7 @@ fn blend_views(warps: &[RowWarp], tol: f32, weights: &mut [f32], out: &mut Resol
 
 /// View `v`'s sample of a texel folded into `a`, the views' before it (see `blend_views`).
 #[inline]
-fn fold_layer(a: Layer, v: Layer, tol: f32) -> Layer {
+fn fold_layer<const N: bool>(a: Layer, v: Layer, tol: f32) -> Layer {
     if (v.z - a.z).abs() <= tol {
         // The same surface: straight colours blended by weight·coverage, union of
         // coverage.
@@ -1143,7 +1165,9 @@ fn fold_layer(a: Layer, v: Layer, tol: f32) -> Layer {
         let mut nrm = [0.0; 3];
         for k in 0..3 {
             col[k] = (a.w * a.col[k] + v.w * v.col[k]) / total * cov;
-            nrm[k] = (s0 * a.nrm[k] + s1 * v.nrm[k]) / total;
+            if N {
+                nrm[k] = (s0 * a.nrm[k] + s1 * v.nrm[k]) / total;
+            }
         }
         Layer { cov, col, nrm, z: (s0 * a.z + s1 * v.z) / total, w: a.w + v.w }
     } else {
@@ -1155,7 +1179,9 @@ fn fold_layer(a: Layer, v: Layer, tol: f32) -> Layer {
         let mut nrm = [0.0; 3];
         for k in 0..3 {
             col[k] = f.col[k] + t * b.col[k];
-            nrm[k] = (f.cov * f.nrm[k] + t * b.cov * b.nrm[k]) / sum;
+            if N {
+                nrm[k] = (f.cov * f.nrm[k] + t * b.cov * b.nrm[k]) / sum;
+            }
         }
         Layer { cov: sum.min(1.0), col, nrm, z: (f.cov * f.z + t * b.cov * b.z) / sum, w: f.w }
     }
@@ -1169,7 +1195,7 @@ fn scale3(a: [f32; 3], k: f32) -> [f32; 3] {
 /// Fills runs of at most `max` empty columns between two covered ones: by linear
 /// interpolation when their depths differ by at most `slope` texel widths per column (a
 /// crack in one surface), else from the farther one (a disocclusion neither view sees).
-fn fill_holes(row: &mut Resolved, max: usize, slope: f32) {
+fn fill_holes<const N: bool>(row: &mut Resolved, max: usize, slope: f32) {
     if max == 0 {
         return;
     }
@@ -1201,7 +1227,9 @@ fn fill_holes(row: &mut Resolved, max: usize, slope: f32) {
             row.z[i] = row.z[l] + (row.z[r] - row.z[l]) * t;
             row.cov[i] = row.cov[l] + (row.cov[r] - row.cov[l]) * t;
             row.col[i] = lerp3(row.col[l], row.col[r], t);
-            row.nrm[i] = lerp3(row.nrm[l], row.nrm[r], t);
+            if N {
+                row.nrm[i] = lerp3(row.nrm[l], row.nrm[r], t);
+            }
         }
     }
 }
