@@ -59,7 +59,7 @@ pub fn pack_texels(src: &[[f32; 4]]) -> Vec<u32> {
 #[derive(Clone, Copy)]
 pub struct Packer {
     t: &'static [f32; 257],
-    cells: &'static [u8],
+    cells: &'static [u8; CELLS + 1],
 }
 
 impl Packer {
@@ -81,14 +81,15 @@ impl Default for Packer {
 }
 
 #[inline(always)]
-fn pack_with(t: &[f32; 257], cells: &[u8], p: [f32; 4]) -> u32 {
+fn pack_with(t: &[f32; 257], cells: &[u8; CELLS + 1], p: [f32; 4]) -> u32 {
     let code = |v: f32| {
         let v = if v > 0.0 { v.min(1.0) } else { 0.0 };
         // A cell is narrower than the smallest step between decoded bytes: the nearest byte
         // is the cell's or the next (ties go down).
         // v·CELLS is in [0, CELLS]: the float floor is the cast's truncation, in fewer
-        // instructions than a saturating cast to usize.
-        let k = cells[crate::num::floor_index(v * CELLS as f32, CELLS as f32) as usize] as usize;
+        // instructions than a saturating cast to usize. The `min` only tells the compiler
+        // that the index is in bounds (a compare and branch a channel otherwise).
+        let k = cells[(crate::num::floor_index(v * CELLS as f32, CELLS as f32) as usize).min(CELLS)] as usize;
         // The test as a number, not a branch: it goes either way about as often, and as a
         // branch the packing had twice the morph's samples that its instructions have
         // (README, "The packing's branch"); t[256] = ∞ answers k = 255.
@@ -103,9 +104,12 @@ const CELLS: usize = 1 << 16;
 
 /// Per cell [i/CELLS, (i+1)/CELLS) of linear light, the byte whose decoded value is nearest
 /// the cell's lower end (ties go down), by search over the decoding table.
-fn srgb8_cells() -> &'static [u8] {
-    static T: OnceLock<Vec<u8>> = OnceLock::new();
-    T.get_or_init(|| (0..=CELLS).map(|i| nearest_byte(i as f32 / CELLS as f32) as u8).collect())
+fn srgb8_cells() -> &'static [u8; CELLS + 1] {
+    static T: OnceLock<Box<[u8; CELLS + 1]>> = OnceLock::new();
+    T.get_or_init(|| {
+        let cells: Box<[u8]> = (0..=CELLS).map(|i| nearest_byte(i as f32 / CELLS as f32) as u8).collect();
+        cells.try_into().expect("CELLS + 1 cells")
+    })
 }
 
 /// The byte whose decoded value is nearest linear value `v` (ties go down), by binary search
