@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The README's performance tables, measured in one run: timedemo medians (ms/frame) of each
 # scene with and without morphing, and of bench-1000 with each skip switched off.
-# Usage: benches/timedemo.sh [FRAMES] [REPEATS]   (defaults 30 and 3; run from the repository root)
+# Usage: benches/timedemo.sh [FRAMES] [REPEATS]   (defaults 30 and 5; run from the repository root)
 # Each figure is the median of REPEATS timedemo medians, and the runs of one figure are spread
-# over the whole script (one pass over every configuration, then the next pass): these
-# machines are shared, and a burst of other work then moves one run of a figure, not all.
+# over the whole script (one pass over every configuration, in a shuffled order of its own,
+# then the next pass): these machines are shared, and a burst of other work then moves one
+# run of a figure, not all.
 set -euo pipefail
 frames=${1:-30}
-repeats=${2:-3}
+repeats=${2:-5}
 cargo build --release --quiet
 bin=target/release/spritewalk
 
@@ -20,11 +21,17 @@ empty=target/bench-empty.toml
 sed -e "s#\.\./#$PWD/assets/#" -e '/^\[\[sprite\]\]/,$d' assets/scenes/bench-1000.toml > "$empty"
 
 # Configurations: key, threads ("-" for rayon's default: one a core), then the timedemo arguments.
+# Every pass runs them in an order of its own (a shuffle seeded by the pass number, so the
+# same for every run of the script), after an untimed warm-up run: a run's place in a pass
+# moved its figure by up to 22% (the twenty-fifth session: the first runs of a pass, after
+# the host had been idle, and a run straight after one that made and freed a gigabyte of
+# morphs measured slower, so that with a fixed order a skip switched off could look faster
+# than all skips on); shuffled, that bias falls on different configurations in each pass,
+# and the median of the passes leaves it out.
 configs=()
 add() { configs+=("$*"); }
+# The nearest view: the scenes, each skip switched off, the frame's floor, one thread.
 for s in default forest bench-1000; do
-  add "$s-morph" - "assets/scenes/$s.toml"
-  add "$s-anew" - "assets/scenes/$s.toml" --no-morph-cache
   add "$s-nearest" - "assets/scenes/$s.toml" --no-morph
 done
 add occl - assets/scenes/bench-1000.toml --no-morph --no-occlusion
@@ -34,35 +41,49 @@ add behind - "$behind" --no-morph
 add nocull - "$behind" --no-morph --no-cull
 add empty - "$empty"
 add one 1 assets/scenes/bench-1000.toml --no-morph
-# The skips that are always on, switched off one by one (nearest view), and the morph skips.
+# The skips that are always on, switched off one by one.
 for s in bench-1000 forest; do
   add "$s-mapcache" - "assets/scenes/$s.toml" --no-morph --no-map-cache
   add "$s-spans" - "assets/scenes/$s.toml" --no-morph --no-spans
   add "$s-lightcull" - "assets/scenes/$s.toml" --no-morph --no-light-cull
   add "$s-hoist" - "assets/scenes/$s.toml" --no-morph --no-hoist
   add "$s-avx2" - "assets/scenes/$s.toml" --no-morph --no-avx2
+done
+for s in default forest bench-1000; do
+  add "$s-orbit-nearest" - "assets/scenes/$s.toml" --path orbit --no-morph
+done
+# The sway with morphs kept between frames, and the morph skips and hidden-skip thresholds.
+for s in default forest bench-1000; do
+  add "$s-morph" - "assets/scenes/$s.toml"
+done
+for s in bench-1000 forest; do
   add "$s-morph-noskips" - "assets/scenes/$s.toml" --no-morph-skips
+  add "$s-morph-min0" - "assets/scenes/$s.toml" --hidden-min-texels 0
+  add "$s-morph-min16k" - "assets/scenes/$s.toml" --hidden-min-texels 16384
+  add "$s-morph-nohidden" - "assets/scenes/$s.toml" --no-hidden-skip
+done
+# Every morph fresh: morphing every frame anew, and the orbit (every sprite turns by a few yaw
+# steps a frame, so nearly every morph is fresh).
+for s in default forest bench-1000; do
+  add "$s-anew" - "assets/scenes/$s.toml" --no-morph-cache
+done
+for s in bench-1000 forest; do
   add "$s-anew-noskips" - "assets/scenes/$s.toml" --no-morph-cache --no-morph-skips
 done
 add stress-anew - assets/scenes/stress.toml --no-morph-cache
 for s in bench-1000 forest stress; do
   add "$s-anew-nohidden" - "assets/scenes/$s.toml" --no-morph-cache --no-hidden-skip
 done
-# The orbit: every sprite turns by a few yaw steps a frame, so nearly every morph is fresh.
 for s in default forest bench-1000; do
   add "$s-orbit" - "assets/scenes/$s.toml" --path orbit
-  add "$s-orbit-nearest" - "assets/scenes/$s.toml" --path orbit --no-morph
-done
-for s in bench-1000 forest; do
-  add "$s-morph-min0" - "assets/scenes/$s.toml" --hidden-min-texels 0
-  add "$s-morph-min16k" - "assets/scenes/$s.toml" --hidden-min-texels 16384
-  add "$s-morph-nohidden" - "assets/scenes/$s.toml" --no-hidden-skip
 done
 
 # Every run's "median p95 drawn hidden culled views", by key, one line per pass.
 declare -A runs
 for pass in $(seq "$repeats"); do
-  for c in "${configs[@]}"; do
+  "$bin" timedemo assets/scenes/bench-1000.toml --frames 10 --no-morph >/dev/null 2>&1
+  mapfile -t order < <(printf '%s\n' "${configs[@]}" | shuf --random-source=<(yes "$pass"))
+  for c in "${order[@]}"; do
     read -r key threads args <<< "$c"
     # shellcheck disable=SC2086
     if [ "$threads" = - ]; then
