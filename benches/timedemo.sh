@@ -23,11 +23,11 @@ sed -e "s#\.\./#$PWD/assets/#" -e '/^\[\[sprite\]\]/,$d' assets/scenes/bench-100
 # Configurations: key, threads ("-" for rayon's default: one a core), then the timedemo arguments.
 # Every pass runs them in an order of its own (a shuffle seeded by the pass number, so the
 # same for every run of the script), after an untimed warm-up run: a run's place in a pass
-# moved its figure by up to 22% (the twenty-fifth session: the first runs of a pass, after
-# the host had been idle, and a run straight after one that made and freed a gigabyte of
-# morphs measured slower, so that with a fixed order a skip switched off could look faster
-# than all skips on); shuffled, that bias falls on different configurations in each pass,
-# and the median of the passes leaves it out.
+# moved its figure by up to 22% (the twenty-fifth session: runs early in a pass and a run
+# straight after one that made and freed a gigabyte of morphs measured slower, for reasons
+# not pinned down, so that with a fixed order a skip switched off could look faster than
+# all skips on); shuffled, that bias falls on different configurations in each pass, and
+# the median of the passes leaves it out.
 configs=()
 add() { configs+=("$*"); }
 # The nearest view: the scenes, each skip switched off, the frame's floor, one thread.
