@@ -960,6 +960,7 @@ impl Drawers {
 fn drawer<C: Default>(opts: &RenderOptions) -> ColumnDrawer<C> {
     let mut d = ColumnDrawer::new(opts.occlusion);
     (d.spans, d.hoist) = (opts.spans, opts.hoist);
+    d.set_avx2(opts.avx2);
     d
 }
 

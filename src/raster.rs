@@ -120,6 +120,8 @@ struct Window {
     texrows: [u32; WINDOW],
     at: [u32; WINDOW],
     rows: [u32; WINDOW],
+    /// The gathered texels as packed (`gather_avx2`'s, before they are decoded).
+    packed: [u32; WINDOW],
     texels: Lanes<4>,
     rgb: Lanes3,
     /// The encoded colours as the pixels composite them: (r, g, b, 1).
@@ -134,6 +136,7 @@ impl Default for Window {
             texrows: [0; WINDOW],
             at: [0; WINDOW],
             rows: [0; WINDOW],
+            packed: [0; WINDOW],
             texels: [[[0.0; LANES]; BLOCKS]; 4],
             rgb: [[[0.0; LANES]; BLOCKS]; 3],
             encoded: [[0.0; 4]; WINDOW],
@@ -173,6 +176,61 @@ impl Window {
         m
     }
 
+    /// `gather` eight rows at a time, in AVX2 (the same rows, texel rows and texels, in
+    /// the same order: tested). Each eight rows' texels are loaded by one gather, the covered
+    /// open ones packed to the front of the lanes by one permutation (`LEFT_PACK`, from the
+    /// mask of the rows kept) and stored after those kept so far; the kept texels are then
+    /// decoded eight at a time, by gathers from the tables. The scalar loop's branch a row,
+    /// mispredicted at every edge of a silhouette, and its stores a component, are gone.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn gather_avx2(&mut self, open: u64, column: &[u32], decode: &[f32; 256]) -> usize {
+        use std::arch::x86_64::*;
+        debug_assert!(!column.is_empty() && column.len() <= i32::MAX as usize);
+        // Every index the gathers use is clamped to the column (it already is: texel rows
+        // lie in the span), so that each load stays inside it whatever the rows.
+        let last = _mm256_set1_epi32((column.len() - 1) as i32);
+        let (zero, step) = (_mm256_setzero_si256(), _mm256_set1_epi32(8));
+        let mut row = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let mut m = 0;
+        for c in 0..WINDOW / LANES {
+            let bits = (open >> (LANES * c)) as u8;
+            if bits != 0 {
+                // Safety: the loads read eight u32 of `texrows` at 8c, inside it (8c + 8 ≤ 64);
+                // the gather's indices are at most `column.len() − 1` (clamped above; the
+                // length fits an i32), so it reads only inside `column`.
+                let (r, texel) = unsafe {
+                    let r = _mm256_loadu_si256(self.texrows.as_ptr().add(LANES * c).cast());
+                    let r = _mm256_min_epu32(r, last);
+                    (r, _mm256_i32gather_epi32::<4>(column.as_ptr().cast(), r))
+                };
+                // Rows kept: open, and their texel's alpha byte not 0.
+                let clear = _mm256_cmpeq_epi32(_mm256_srli_epi32::<24>(texel), zero);
+                let kept = bits & !(_mm256_movemask_ps(_mm256_castsi256_ps(clear)) as u8);
+                let perm = _mm256_setr_epi32_from(&LEFT_PACK[kept as usize]);
+                // Safety: the stores write eight u32 at m, and m ≤ 8c (at most eight rows were
+                // kept from each earlier eight), so m + 8 ≤ 64: inside each array.
+                unsafe {
+                    let store = |a: &mut [u32; WINDOW], v| _mm256_storeu_si256(a.as_mut_ptr().add(m).cast(), v);
+                    store(&mut self.at, _mm256_permutevar8x32_epi32(row, perm));
+                    store(&mut self.rows, _mm256_permutevar8x32_epi32(r, perm));
+                    store(&mut self.packed, _mm256_permutevar8x32_epi32(texel, perm));
+                }
+                m += kept.count_ones() as usize;
+            }
+            row = _mm256_add_epi32(row, step);
+        }
+        // The kept texels decoded by the tables, one load a component (gathers from the
+        // tables were slower on an EPYC: microcoded).
+        for k in 0..m {
+            let texel = unpack_texel(decode, self.packed[k % WINDOW]);
+            for (plane, v) in self.texels.iter_mut().zip(texel) {
+                plane.as_flattened_mut()[k % WINDOW] = v;
+            }
+        }
+        m
+    }
+
     /// Composites the `m` shaded pixels under column `accum` (row `y` at `accum[y *
     /// stride]`) from row `y0`; returns the bits of the window's rows that became opaque.
     #[inline(always)]
@@ -198,6 +256,34 @@ impl Window {
         let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
         self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
     }
+}
+
+/// For each mask of eight lanes, the lanes whose bit is set, in order, then zeros: the
+/// permutation that packs the kept lanes to the front (`Window::gather_avx2`).
+#[cfg(target_arch = "x86_64")]
+static LEFT_PACK: [[i32; 8]; 256] = {
+    let mut t = [[0; 8]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut lane, mut n) = (0, 0);
+        while lane < 8 {
+            if mask >> lane & 1 == 1 {
+                t[mask][n] = lane;
+                n += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// A vector of eight i32 lanes from an array.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn _mm256_setr_epi32_from(a: &[i32; 8]) -> std::arch::x86_64::__m256i {
+    // Safety: reads the array's eight i32, all inside it.
+    unsafe { std::arch::x86_64::_mm256_loadu_si256(a.as_ptr().cast()) }
 }
 
 /// `encode_fast` of the first `blocks` blocks of the colour planes, into `out` as the
@@ -259,7 +345,16 @@ pub struct ColumnDrawer<C> {
     pub spans: bool,
     /// One column set-up and one vectorised run per window (`RenderOptions::hoist`).
     pub hoist: bool,
+    /// Gather in AVX2 (`Window::gather_avx2`); set only where the CPU has it.
+    avx2: bool,
     window: Box<Window>,
+}
+
+impl<C> ColumnDrawer<C> {
+    /// Gathers in AVX2 when `on` and the CPU has it (`RenderOptions::avx2`).
+    pub fn set_avx2(&mut self, on: bool) {
+        self.avx2 = on && crate::simd::avx2_available();
+    }
 }
 
 impl<C: Default> ColumnDrawer<C> {
@@ -271,6 +366,7 @@ impl<C: Default> ColumnDrawer<C> {
             occlusion,
             spans: true,
             hoist: true,
+            avx2: false,
             window: Box::default(),
         }
     }
@@ -330,7 +426,18 @@ impl<C: Default> ColumnDrawer<C> {
             // are computed and not used), so that the gather is only loads, a test and
             // stores. Row y has k = y − map.first, as in `texel_row_at`.
             map.texel_rows(y0 as i32 - map.first as i32, &mut win.texrows);
-            let m = win.gather(open, column, decode);
+            let m = if self.avx2 && column.len() <= i32::MAX as usize {
+                // Safety: `avx2` is set only where the CPU has AVX2 (`set_avx2`); the column
+                // is not empty (it holds the span) and its length fits the gathers' i32.
+                #[cfg(target_arch = "x86_64")]
+                unsafe {
+                    win.gather_avx2(open, column, decode)
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                win.gather(open, column, decode)
+            } else {
+                win.gather(open, column, decode)
+            };
             let rows = &win.rows[..m];
             if self.hoist {
                 shader.pixels(&self.col, rows, &win.texels, &mut win.rgb);
@@ -412,6 +519,35 @@ mod tests {
             for (k, (i, r, t)) in want.into_iter().enumerate() {
                 prop_assert_eq!((w.at[k], w.rows[k]), (i, r));
                 prop_assert_eq!(texel_of(&w.texels, k).map(f32::to_bits), t.map(f32::to_bits));
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    proptest! {
+        /// The AVX2 gather keeps the rows, texel rows and texels the scalar one keeps, in the
+        /// same order, to the bit.
+        #[test]
+        fn window_gather_avx2_is_gather(
+            open in any::<u64>(),
+            texrows in prop::collection::vec(0u32..40, 64),
+            column in prop::collection::vec(prop_oneof![Just(0u32), Just(0x00ff_ffff), any::<u32>()], 40),
+        ) {
+            if !crate::simd::avx2_available() {
+                return Ok(());
+            }
+            let decode = srgb8_to_linear_table();
+            let (mut a, mut b) = (Window::default(), Window::default());
+            a.texrows.copy_from_slice(&texrows);
+            b.texrows.copy_from_slice(&texrows);
+            let m = a.gather(open, &column, decode);
+            // Safety: AVX2 is available (assumed above).
+            let n = unsafe { b.gather_avx2(open, &column, decode) };
+            prop_assert_eq!(m, n);
+            prop_assert_eq!(&a.at[..m], &b.at[..m]);
+            prop_assert_eq!(&a.rows[..m], &b.rows[..m]);
+            for k in 0..m {
+                prop_assert_eq!(texel_of(&a.texels, k).map(f32::to_bits), texel_of(&b.texels, k).map(f32::to_bits));
             }
         }
     }
