@@ -172,35 +172,48 @@ impl CylinderShader<'_> {
     /// never used; `super::CHUNK`).
     #[inline(always)]
     fn run(&self, col: &CylinderColumn, rows: &[u32], albedo: &Lanes<4>, out: &mut Lanes3) {
-        use super::{BLOCKS, CHUNK, LANES};
+        use super::{CHUNK, LANES};
         let rows = &rows[..rows.len().min(CHUNK)];
-        let blocks = rows.len().div_ceil(LANES);
-        let mut r = [[0.0f32; LANES]; BLOCKS];
-        for (r, &row) in r.as_flattened_mut().iter_mut().zip(rows) {
-            *r = row as f32;
-        }
-        let (mut t, mut m, mut inv) = ([[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS], [[0.0f32; LANES]; BLOCKS]);
-        for b in 0..blocks {
-            for j in 0..LANES {
-                let tj = if col.inv_res == 0.0 { 0.5 } else { ((r[b][j] - col.y1) * col.inv_res).clamp(0.0, 1.0) };
-                t[b][j] = tj;
-                m[b][j] = 2.0 * tj - 1.0;
-                inv[b][j] = 1.0 / (1.0 + m[b][j] * m[b][j]).sqrt();
+        // A block at a time, from its rows to its colours, with every light inside it: the
+        // block's parameters and sums stay in registers (lights outside the blocks, the sums
+        // were loaded and stored again for each light, and every array of the chunk was
+        // zeroed first). Each pixel's operations and their order are those of `pixel`.
+        for (b, rows) in rows.chunks(LANES).enumerate() {
+            // The padded lanes of a last, short block shade row 0: harmless, never used.
+            let mut r = [0.0f32; LANES];
+            for (r, &row) in r.iter_mut().zip(rows) {
+                *r = row as f32;
             }
-        }
-        let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
-        for &([au, bu, al, bl], color) in &col.lights {
-            for b in 0..blocks {
+            // t as `pixel` takes it, the test of C_resY out of the lanes' loop (inside it, the
+            // loop was not vectorised).
+            let mut t = [0.5f32; LANES];
+            if col.inv_res != 0.0 {
+                for (t, r) in t.iter_mut().zip(r) {
+                    *t = ((r - col.y1) * col.inv_res).clamp(0.0, 1.0);
+                }
+            }
+            let (mut m, mut inv) = ([0.0f32; LANES], [0.0f32; LANES]);
+            for j in 0..LANES {
+                m[j] = 2.0 * t[j] - 1.0;
+                inv[j] = 1.0 / (1.0 + m[j] * m[j]).sqrt();
+            }
+            let mut lit = [[0.0f32; LANES]; 3];
+            for &([au, bu, al, bl], color) in &col.lights {
                 for j in 0..LANES {
-                    let (t, m) = (t[b][j], m[b][j]);
-                    let d = ((t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv[b][j]).max(0.0);
-                    lit[0][b][j] += color.x * d;
-                    lit[1][b][j] += color.y * d;
-                    lit[2][b][j] += color.z * d;
+                    let (t, m) = (t[j], m[j]);
+                    let d = ((t * (au + m * bu) + (1.0 - t) * (al + m * bl)) * inv[j]).max(0.0);
+                    lit[0][j] += color.x * d;
+                    lit[1][j] += color.y * d;
+                    lit[2][j] += color.z * d;
+                }
+            }
+            // Eq. 7's last step (`super::finish_chunk`'s, a block at a time).
+            for k in 0..3 {
+                for j in 0..LANES {
+                    out[k][b][j] = albedo[k][b][j] * (self.ambient + lit[k][j]);
                 }
             }
         }
-        super::finish_chunk(albedo, self.ambient, &lit, blocks, out);
     }
 }
 
