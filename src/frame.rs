@@ -545,9 +545,12 @@ impl Renderer {
         // Whether the shaders' runs take the AVX2 clone: once a frame, not once a sprite.
         let (cull_lights, avx2) = (self.options.light_cull, self.options.avx2 && crate::simd::avx2_available());
         // In parallel: about 0.2 µs a sprite, which one thread made a serial 0.2 ms of a
-        // bench-1000 frame.
+        // bench-1000 frame. In pieces of at least 256 sprites (`PAR_MIN`): split finer, the
+        // pieces' hand-offs cost more than the work (bench-1000 on two threads: this step 225
+        // µs of wall time split finely, 58 on one thread, 110 in pieces of 256).
         let shaders = sprites
             .par_iter()
+            .with_min_len(PAR_MIN)
             .zip(views)
             .map(|(v, view)| shader_for(&self.states, &self.colors, scene, v, view, (cull_lights, avx2)))
             .collect();
@@ -617,6 +620,7 @@ impl Renderer {
             .sprites
             .par_iter()
             .zip(self.states.par_iter_mut())
+            .with_min_len(PAR_MIN)
             .enumerate()
             .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, version, id, s, st))
             .collect();
@@ -627,11 +631,17 @@ impl Renderer {
     }
 }
 
+/// The fewest sprites a task of the per-sprite steps (the cull, the views' and the shaders'
+/// set-up) takes: their work a sprite is small (0.06–0.3 µs for a reference view), and split
+/// finer their tasks' hand-offs cost more than it on two threads.
+const PAR_MIN: usize = 256;
+
 /// The views the sprites are shaded from, set up for their mode (in parallel; most are the
 /// chosen view itself, borrowed).
 fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) -> Vec<Cow<'a, View>> {
     batch
         .par_iter()
+        .with_min_len(PAR_MIN)
         .zip(chosen)
         .map(|(v, chosen)| {
             // The asset whose layers the mode shades (derived ones for the image-only modes).
