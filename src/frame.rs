@@ -624,11 +624,20 @@ impl Renderer {
             .enumerate()
             .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, version, id, s, st))
             .collect();
-        // In place (no buffer the size of the list); the keys are unique (the id breaks ties),
-        // so the order is a stable sort's.
-        visible.sort_unstable_by(|a, b| a.billboard.depth.total_cmp(&b.billboard.depth).then(a.id.cmp(&b.id)));
+        // By (depth in `total_cmp`'s order, id): the keys are unique (the id breaks ties), so
+        // the order is a stable sort's. The keys are sorted with their indices and the list
+        // then put in that order (`sort_by_cached_key`): sorting the 264-byte entries
+        // themselves moved each about log₂ n times (forest: 152 → 117 µs of the serial
+        // set-up; bench-1000 64–80 → 60–65).
+        visible.sort_by_cached_key(|v| (total_order_key(v.billboard.depth), v.id));
         visible
     }
+}
+
+/// An integer whose order is `f64::total_cmp`'s (the same bit transform).
+fn total_order_key(x: f64) -> i64 {
+    let bits = x.to_bits() as i64;
+    bits ^ (((bits >> 63) as u64) >> 1) as i64
 }
 
 /// The fewest sprites a task of the per-sprite steps (the cull, the views' and the shaders'
@@ -1086,5 +1095,21 @@ mod tests {
         assert_eq!(mip_level(512, 20.0, 10), 4);
         assert_eq!(mip_level(512, 0.001, 10), 9);
         assert_eq!(mip_level(512, f64::NAN, 10), 9);
+    }
+
+    proptest::proptest! {
+        /// The key orders any two floats as `total_cmp` does (NaNs, zeros, infinities too).
+        #[test]
+        fn total_order_key_is_total_cmp(a in proptest::num::f64::ANY, b in proptest::num::f64::ANY) {
+            proptest::prop_assert_eq!(total_order_key(a).cmp(&total_order_key(b)), a.total_cmp(&b));
+        }
+    }
+
+    #[test]
+    fn total_order_key_by_hand() {
+        let xs = [f64::NEG_INFINITY, -1.0, -0.0, 0.0, 1e-300, 1.0, f64::INFINITY, f64::NAN];
+        for w in xs.windows(2) {
+            assert!(total_order_key(w[0]) < total_order_key(w[1]), "{} < {}", w[0], w[1]);
+        }
     }
 }
