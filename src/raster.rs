@@ -186,7 +186,11 @@ impl Window {
     #[target_feature(enable = "avx2")]
     fn gather_avx2(&mut self, open: u64, column: &[u32], decode: &[f32; 256]) -> usize {
         use std::arch::x86_64::*;
-        debug_assert!(!column.is_empty() && column.len() <= i32::MAX as usize);
+        // The gathers' indices are i32 and clamped to the column's last texel: a column they
+        // cannot address (none is, in a view) takes the scalar loop.
+        if column.is_empty() || column.len() > i32::MAX as usize {
+            return self.gather(open, column, decode);
+        }
         // Every index the gathers use is clamped to the column (it already is: texel rows
         // lie in the span), so that each load stays inside it whatever the rows.
         let last = _mm256_set1_epi32((column.len() - 1) as i32);
@@ -426,9 +430,8 @@ impl<C: Default> ColumnDrawer<C> {
             // are computed and not used), so that the gather is only loads, a test and
             // stores. Row y has k = y − map.first, as in `texel_row_at`.
             map.texel_rows(y0 as i32 - map.first as i32, &mut win.texrows);
-            let m = if self.avx2 && column.len() <= i32::MAX as usize {
-                // Safety: `avx2` is set only where the CPU has AVX2 (`set_avx2`); the column
-                // is not empty (it holds the span) and its length fits the gathers' i32.
+            let m = if self.avx2 {
+                // Safety: `avx2` is set only where the CPU has AVX2 (`set_avx2`).
                 #[cfg(target_arch = "x86_64")]
                 unsafe {
                     win.gather_avx2(open, column, decode)
