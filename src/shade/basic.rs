@@ -291,9 +291,14 @@ fn add_light<const INV_SQ: bool>(l: &ShadeLight, chunk: &Chunk, blocks: usize, l
             let (dx, dy, dz) = (q.x - p[0][b][j], q.y - p[1][b][j], q.z - p[2][b][j]);
             let len2 = dx * dx + dy * dy + dz * dz;
             let e = if INV_SQ { (e0 / len2).min(super::support::MAX_LIGHT_LENGTH) } else { e0 };
-            let k = e / len2.sqrt();
-            let keep = len2 > 0.0 && len2.is_finite();
-            let (lx, ly, lz) = if keep { (dx * k, dy * k, dz * k) } else { (0.0, 0.0, 0.0) };
+            // `vector_at` gives 0 where len2 is not positive or not finite; here only k is
+            // zeroed where len2 is not positive (0 or NaN), and every such lane still ends
+            // with d = 0: where len2 = +∞, k is 0 or NaN (e finite, or +∞ / +∞), so each
+            // product is 0 or NaN; a component that is NaN, and a non-finite normal, make the
+            // dot NaN, and `max` takes 0 over a NaN. (A select of k where three selects of
+            // the vector and two tests took nine instructions a light and block.)
+            let k = if len2 > 0.0 { e / len2.sqrt() } else { 0.0 };
+            let (lx, ly, lz) = (dx * k, dy * k, dz * k);
             let d = (n[0][b][j] * lx + n[1][b][j] * ly + n[2][b][j] * lz).max(0.0);
             lit[0][b][j] += color.x * d;
             lit[1][b][j] += color.y * d;
@@ -624,10 +629,18 @@ mod tests {
         let facing = Facing::from_yaw(0.3);
         // The point of texel (1, 10): x = 0, height 10.5/70·2, depth of that texel.
         let on_point = Vec3::Y * (10.5 / 70.0 * 2.0) - facing.n * v.depth.as_ref().unwrap()[v.idx(1, 10)];
+        // And the degenerate lengths the run treats apart from `vector_at`: exactly 0 (on the
+        // point, both falloffs), 0 by underflow though the offset is not (1e-30 off it), and
+        // +∞ (1e30 off: its square overflows).
         let lights = [
             light(Vec3::new(3.0, 2.0, 1.0), false),
             light(Vec3::new(-2.0, 0.5, 2.0), true),
             light(on_point, true),
+            light(on_point, false),
+            light(on_point + Vec3::new(1e-30, 0.0, -1e-30), false),
+            light(on_point + Vec3::new(1e-30, 1e-30, 0.0), true),
+            light(Vec3::new(1e30, 0.0, -1e30), false),
+            light(Vec3::new(-1e30, 1e30, 0.0), true),
             light(Vec3::new(0.0, 1e6, 0.0), false),
         ];
         let sh = NormalMapShader {
@@ -676,6 +689,58 @@ mod tests {
                     let b = &chunk.bounds;
                     assert_eq!((b.lo, b.hi, b.p_lo, b.p_hi), (want.lo, want.hi, want.p_lo, want.p_hi), "c={c}");
                 }
+            }
+        }
+    }
+
+    /// `add_light` gives, lane by lane, `pixel`'s term (n · `vector_at`(p), clamped) to the
+    /// bit, also where the light's distance is 0, underflows to 0 from an offset that is not
+    /// (1e-30), overflows to +∞ (1e30), or is NaN (a NaN point), for both falloffs.
+    #[test]
+    fn add_light_is_vector_at_at_degenerate_distances() {
+        let points = [
+            Vec3::ZERO,
+            Vec3::splat(1e-30),
+            Vec3::new(1e-30, -1e-30, 1e-30),
+            Vec3::new(1e30, 0.0, 0.0),
+            Vec3::new(-1e30, 1e30, 0.0),
+            Vec3::new(f32::NAN, 0.0, 0.0),
+            Vec3::new(0.5, 0.25, -1.0),
+            Vec3::new(f32::INFINITY, 0.0, 0.0),
+        ];
+        // Facing the light at the underflowing offsets with no zero component (a zero times
+        // an infinite light vector would make the dot NaN, and hide the case).
+        let toward = |v: Vec3| v.normalize();
+        let normals = [
+            Vec3::X,
+            toward(Vec3::splat(-1.0)),
+            toward(Vec3::new(-1.0, 1.0, -1.0)),
+            Vec3::new(0.6, 0.0, 0.8),
+            Vec3::Z,
+            Vec3::X,
+            -Vec3::Z,
+            Vec3::X,
+        ];
+        let mut chunk = Chunk::EMPTY;
+        for (j, (p, n)) in points.iter().zip(normals).enumerate() {
+            for k in 0..3 {
+                (chunk.p[k][0][j], chunk.n[k][0][j]) = (p[k], n[k]);
+            }
+        }
+        for inverse_square in [false, true] {
+            let l =
+                ShadeLight { position: Vec3::ZERO, intensity: 0.7, color: Vec3::new(1.0, 0.5, 0.25), inverse_square };
+            let mut lit: Lanes3 = [[[0.0; LANES]; BLOCKS]; 3];
+            if inverse_square {
+                add_light::<true>(&l, &chunk, 1, &mut lit);
+            } else {
+                add_light::<false>(&l, &chunk, 1, &mut lit);
+            }
+            for (j, (&p, n)) in points.iter().zip(normals).enumerate() {
+                let d = n.dot(l.vector_at(p)).max(0.0);
+                let want = [l.color.x * d, l.color.y * d, l.color.z * d];
+                let got = [lit[0][0][j], lit[1][0][j], lit[2][0][j]];
+                assert_eq!(got.map(f32::to_bits), want.map(|v| (0.0 + v).to_bits()), "lane {j}, {inverse_square}");
             }
         }
     }
