@@ -273,6 +273,9 @@ pub struct Renderer {
     colors: Vec<Vec3>,
     /// Each strip's finished bytes (row-major, its own width), kept between frames.
     packed: Vec<Vec<[u8; 4]>>,
+    /// Each strip's CPU time in the last frame, in nanoseconds: the strips go to the tasks
+    /// the costliest first.
+    strip_ns: Vec<u64>,
     pub options: RenderOptions,
     pub stats: FrameStats,
 }
@@ -307,6 +310,7 @@ impl Renderer {
             lights_version: 0,
             colors: Vec::new(),
             packed: Vec::new(),
+            strip_ns: Vec::new(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
         }
@@ -376,9 +380,9 @@ impl Renderer {
         let hidden = visible.len() - kept.len();
         let t2 = Instant::now();
         // Taken out for the pass: the strips' shaders borrow the rest of `self`.
-        let mut packed = std::mem::take(&mut self.packed);
-        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, &mut packed);
-        self.packed = packed;
+        let (mut packed, mut strip_ns) = (std::mem::take(&mut self.packed), std::mem::take(&mut self.strip_ns));
+        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, (&mut packed, &mut strip_ns));
+        (self.packed, self.strip_ns) = (packed, strip_ns);
         let t3 = Instant::now();
         self.end_frame(scene, &visible, hidden);
         let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
@@ -395,7 +399,7 @@ impl Renderer {
         kept: &[&Visible],
         chosen: &[Chosen],
         out: &mut Pixmap,
-        packed: &mut Vec<Vec<[u8; 4]>>,
+        (packed, strip_ns): (&mut Vec<Vec<[u8; 4]>>, &mut Vec<u64>),
     ) -> StageTimes {
         let w = proj.width as usize;
         let opts = self.options;
@@ -405,18 +409,27 @@ impl Renderer {
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg };
         let avx2 = opts.avx2 && crate::simd::avx2_available();
-        packed.resize_with(buckets.len(), Vec::new);
-        let times: Vec<[u64; 4]> = packed
+        let n = buckets.len();
+        packed.resize_with(n, Vec::new);
+        strip_ns.resize(n, 0);
+        // The strips the costliest first, by their time in the last frame (ties by index),
+        // so that the last strips the tasks take are cheap ones and the tasks end together.
+        // Which task draws a strip changes none of its bytes.
+        let mut jobs: Vec<(usize, Vec<[u8; 4]>, Vec<usize>)> =
+            packed.iter_mut().zip(buckets).enumerate().map(|(s, (p, b))| (s, std::mem::take(p), b)).collect();
+        jobs.sort_by_key(|&(s, ..)| (std::cmp::Reverse(strip_ns[s]), s));
+        let times: Vec<[u64; 4]> = jobs
             .par_iter_mut()
-            .zip(buckets)
-            .enumerate()
             // A buffer and drawers for each of rayon's jobs, reused by its strips (the drawers'
             // scratch, zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
             .map_init(
                 || (StripBuffer::default(), Drawers::new(&opts)),
-                |(buf, drawers), (s, (bytes, order))| pass.run(avx2, (s * STRIP) as u32, &order, (buf, drawers), bytes),
+                |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
             )
             .collect();
+        for ((s, bytes, _), t) in jobs.into_iter().zip(&times) {
+            (packed[s], strip_ns[s]) = (bytes, t.iter().sum());
+        }
         let copy = copy_strips(packed, out.data_mut(), w);
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
         StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3) + copy, ..StageTimes::default() }
