@@ -180,8 +180,8 @@ impl Window {
     /// the same order: tested). Each eight rows' texels are loaded by one gather, the covered
     /// open ones packed to the front of the lanes by one permutation (`LEFT_PACK`, from the
     /// mask of the rows kept) and stored after those kept so far; the kept texels are then
-    /// decoded eight at a time, by gathers from the tables. The scalar loop's branch a row,
-    /// mispredicted at every edge of a silhouette, and its stores a component, are gone.
+    /// decoded by the tables, one load a component. The scalar loop's test and branch a row,
+    /// mispredicted at the edges of a silhouette, are gone.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn gather_avx2(&mut self, open: u64, column: &[u32], decode: &[f32; 256]) -> usize {
@@ -211,7 +211,7 @@ impl Window {
                 // Rows kept: open, and their texel's alpha byte not 0.
                 let clear = _mm256_cmpeq_epi32(_mm256_srli_epi32::<24>(texel), zero);
                 let kept = bits & !(_mm256_movemask_ps(_mm256_castsi256_ps(clear)) as u8);
-                let perm = _mm256_setr_epi32_from(&LEFT_PACK[kept as usize]);
+                let perm = lanes_i32(&LEFT_PACK[kept as usize]);
                 // Safety: the stores write eight u32 at m, and m ≤ 8c (at most eight rows were
                 // kept from each earlier eight), so m + 8 ≤ 64: inside each array.
                 unsafe {
@@ -285,7 +285,7 @@ static LEFT_PACK: [[i32; 8]; 256] = {
 /// A vector of eight i32 lanes from an array.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn _mm256_setr_epi32_from(a: &[i32; 8]) -> std::arch::x86_64::__m256i {
+fn lanes_i32(a: &[i32; 8]) -> std::arch::x86_64::__m256i {
     // Safety: reads the array's eight i32, all inside it.
     unsafe { std::arch::x86_64::_mm256_loadu_si256(a.as_ptr().cast()) }
 }

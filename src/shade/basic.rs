@@ -630,8 +630,9 @@ mod tests {
         // The point of texel (1, 10): x = 0, height 10.5/70·2, depth of that texel.
         let on_point = Vec3::Y * (10.5 / 70.0 * 2.0) - facing.n * v.depth.as_ref().unwrap()[v.idx(1, 10)];
         // And the degenerate lengths the run treats apart from `vector_at`: exactly 0 (on the
-        // point, both falloffs), 0 by underflow though the offset is not (1e-30 off it), and
-        // +∞ (1e30 off: its square overflows).
+        // point, both falloffs, and 1e-30 off it, which the point's rounding absorbs) and +∞
+        // (1e30 off: its square overflows). A length that underflows from an offset that
+        // does not is `add_light_is_vector_at_at_degenerate_distances`'s case.
         let lights = [
             light(Vec3::new(3.0, 2.0, 1.0), false),
             light(Vec3::new(-2.0, 0.5, 2.0), true),
