@@ -131,7 +131,7 @@ pub fn unpack_texel(t: &[f32; 256], p: u32) -> [f32; 4] {
 }
 
 /// Alpha byte k as k / 255 (a table: the same values without a division per texel).
-pub(crate) static ALPHA: [f32; 256] = {
+static ALPHA: [f32; 256] = {
     let mut t = [0.0; 256];
     let mut k = 0;
     while k < 256 {
