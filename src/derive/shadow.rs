@@ -148,7 +148,13 @@ impl Occupancy {
     /// d cells away, the next (d − 1) cells are skipped.
     pub fn blocked(&self, from: Vec3, to: Vec3) -> bool {
         let seg = to - from;
-        let len = seg.length();
+        let mut len = seg.length();
+        let longest = seg.abs().max_element();
+        if !(len >= 1e-18) && longest > 0.0 {
+            // The squares underflowed (a segment under about 1e-19 long, across a support as
+            // thin): the length of the segment scaled to 1, scaled back.
+            len = (seg / longest).length() * longest;
+        }
         if !(len > 0.0) || !len.is_finite() {
             return false;
         }
@@ -335,7 +341,21 @@ mod tests {
             let inside = o.blocked(Vec3::new(0.0, 0.1, 0.0), Vec3::new(0.0, 1.9, 0.0));
             assert_eq!(inside, o.cell > 0.0, "radius {radius}: blocked up the axis where cells have width");
             assert!(!o.blocked(Vec3::new(1.0, 0.1, 0.0), Vec3::new(1.0, 1.9, 0.3)), "beside it");
-            let _ = o.blocked(Vec3::new(-1.0, 0.0, 0.0), Vec3::new(1.0, 2.0, 0.0));
+            // Across the support at half height, on a segment of the support's own scale
+            // (four radii long): blocked where cells have width, like the march up the axis.
+            let r = radius as f32;
+            let across = o.blocked(Vec3::new(-2.0 * r, 1.0, 0.0), Vec3::new(2.0 * r, 1.0, 0.1 * r));
+            assert_eq!(across, o.cell > 0.0, "radius {radius}: blocked across the support");
+            // A metre-long segment through the axis resolves a support of 1e-6 (its cells are
+            // wider than the float steps of positions near 1) and is blocked; a narrower one
+            // falls between two steps, and the march must still end.
+            let long = o.blocked(Vec3::new(-1.0, 0.0, 0.0), Vec3::new(1.0, 2.0, 0.0));
+            if radius == 1e-6 {
+                assert!(long, "a metre-long segment across a support of 1e-6");
+            }
+            // Level with the top and beside it, and above it: not blocked.
+            assert!(!o.blocked(Vec3::new(-2.0 * r, 1.0, r), Vec3::new(2.0 * r, 1.0, 3.0 * r)), "beside it");
+            assert!(!o.blocked(Vec3::new(-1.0, 2.5, 0.0), Vec3::new(1.0, 2.5, 0.0)), "above it");
         }
     }
 
