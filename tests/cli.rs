@@ -209,6 +209,29 @@ fn bake_truth_writes_the_lit_view() {
     assert_eq!(d.dimensions(), l.dimensions());
     let sum = |i: &image::RgbaImage| i.pixels().map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum::<u64>();
     assert!(sum(&l) > sum(&d), "a light brightens the view");
+    // The sphere is convex: its own shadow is its dark side, which the light never reached.
+    let s = image::open(&shadowed).unwrap().to_rgba8();
+    assert_eq!(s.dimensions(), l.dimensions());
+    // The statue on its pedestal, lit from high on one side, shadows parts of itself: the
+    // shadowed truth darkens some pixels and brightens none (within rounding), and keeps the
+    // same silhouette.
+    let statue = |out: &str, extra: &[&str]| {
+        let mut args = vec!["bake", "statue", "--truth", "--yaw", "0", "--width", "48", "--out", out];
+        args.extend(["--light", "1.5,2.5,0.5,2"]);
+        args.extend(extra);
+        run(&args)
+    };
+    let (plain, shaded) = (png("statue.png"), png("statue-shadows.png"));
+    assert_eq!(statue(&plain, &[]).status.code(), Some(0));
+    assert_eq!(statue(&shaded, &["--shadows"]).status.code(), Some(0));
+    let (p, q) = (image::open(&plain).unwrap().to_rgba8(), image::open(&shaded).unwrap().to_rgba8());
+    let mut darker = 0;
+    for (a, b) in p.pixels().zip(q.pixels()) {
+        assert_eq!(a[3], b[3], "the same silhouette");
+        assert!((0..3).all(|c| b[c] <= a[c].saturating_add(1)), "a shadow brightens nothing: {a:?} -> {b:?}");
+        darker += (0..3).any(|c| b[c] + 8 < a[c]) as usize;
+    }
+    assert!(darker > 20, "the statue shadows itself: {darker} pixels darker by more than 8 steps");
     let o = run(&["bake", "panorama", "--truth", "--out", &png("p.png")]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
