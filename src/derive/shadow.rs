@@ -343,7 +343,7 @@ mod tests {
             assert!(!o.blocked(Vec3::new(1.0, 0.1, 0.0), Vec3::new(1.0, 1.9, 0.3)), "beside it");
             // Across the support at half height, on a segment of the support's own scale
             // (four radii long): blocked where cells have width, like the march up the axis.
-            let r = radius as f32;
+            let r = radius;
             let across = o.blocked(Vec3::new(-2.0 * r, 1.0, 0.0), Vec3::new(2.0 * r, 1.0, 0.1 * r));
             assert_eq!(across, o.cell > 0.0, "radius {radius}: blocked across the support");
             // A metre-long segment through the axis resolves a support of 1e-6 (its cells are
