@@ -418,15 +418,13 @@ impl Renderer {
         let mut jobs: Vec<(usize, Vec<[u8; 4]>, Vec<usize>)> =
             packed.iter_mut().zip(buckets).enumerate().map(|(s, (p, b))| (s, std::mem::take(p), b)).collect();
         jobs.sort_by_key(|&(s, ..)| (std::cmp::Reverse(strip_ns[s]), s));
-        let times: Vec<[u64; 4]> = jobs
-            .par_iter_mut()
-            // A buffer and drawers for each of rayon's jobs, reused by its strips (the drawers'
-            // scratch, zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
-            .map_init(
-                || (StripBuffer::default(), Drawers::new(&opts)),
-                |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
-            )
-            .collect();
+        // A buffer and drawers for each thread, reused by its strips (the drawers' scratch,
+        // zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
+        let times: Vec<[u64; 4]> = run_in_order(
+            jobs.iter_mut().collect(),
+            || (StripBuffer::default(), Drawers::new(&opts)),
+            |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
+        );
         for ((s, bytes, _), t) in jobs.into_iter().zip(&times) {
             (packed[s], strip_ns[s]) = (bytes, t.iter().sum());
         }
@@ -975,6 +973,38 @@ fn columns<S: Shader>(
     }
 }
 
+/// Runs `job` on every item of `items` in parallel, taking them strictly in order: each of
+/// rayon's threads takes the next item from one shared queue as it finishes one (with
+/// `init`'s state, made once a thread). With the items sorted costliest first, the threads
+/// end together, the last items being the cheapest; rayon's `par_iter` splits the list into
+/// halves instead, so that one thread took the costliest half. Returns `job`'s results in
+/// `items`' order; which thread runs an item changes nothing it computes.
+fn run_in_order<T: Send, S, R: Send>(
+    items: Vec<T>,
+    init: impl Fn() -> S + Sync,
+    job: impl Fn(&mut S, T) -> R + Sync,
+) -> Vec<R> {
+    let n = items.len();
+    // Locked once an item, by two threads a few dozen times a frame: never a cost to see.
+    let queue = std::sync::Mutex::new(items.into_iter().enumerate());
+    let next = || queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+    let workers = rayon::current_num_threads().clamp(1, n.max(1));
+    let done: Vec<Vec<(usize, R)>> = (0..workers)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|_| {
+            let (mut state, mut out) = (None, Vec::new());
+            while let Some((i, item)) = next() {
+                out.push((i, job(state.get_or_insert_with(&init), item)));
+            }
+            out
+        })
+        .collect();
+    let mut all: Vec<(usize, R)> = done.into_iter().flatten().collect();
+    all.sort_unstable_by_key(|&(i, _)| i);
+    all.into_iter().map(|(_, r)| r).collect()
+}
+
 /// One drawer per shader type, so scratch is reused across the sprites of a strip.
 struct Drawers {
     unshaded: ColumnDrawer<()>,
@@ -1115,6 +1145,31 @@ mod tests {
         #[test]
         fn total_order_key_is_total_cmp(a in proptest::num::f64::ANY, b in proptest::num::f64::ANY) {
             proptest::prop_assert_eq!(total_order_key(a).cmp(&total_order_key(b)), a.total_cmp(&b));
+        }
+    }
+
+    #[test]
+    fn run_in_order_runs_each_item_once_and_keeps_their_order() {
+        for threads in [1, 2, 3, 8] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            for n in [0, 1, 2, 7, 80] {
+                let runs = std::sync::atomic::AtomicUsize::new(0);
+                let inits = std::sync::atomic::AtomicUsize::new(0);
+                let out = pool.install(|| {
+                    run_in_order(
+                        (0..n).map(|i| i * 10).collect(),
+                        || inits.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+                        |_, x| {
+                            runs.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            x + 1
+                        },
+                    )
+                });
+                assert_eq!(out, (0..n).map(|i| i * 10 + 1).collect::<Vec<_>>(), "{threads} threads, {n} items");
+                assert_eq!(runs.into_inner(), n);
+                // State is made only by a thread that takes an item, at most once each.
+                assert!(inits.into_inner() <= threads.min(n));
+            }
         }
     }
 
