@@ -34,7 +34,7 @@ pub struct Billboard {
 /// The billboard's column rays as affine functions of x = col + ½ − cx, set up once a frame.
 /// The plane's 1/z is affine in screen x, and so is u/z: a column's hit then takes one
 /// division where the ray-plane form took seven in a dependent chain.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Rays {
     /// Eye to plane along n, metres: the ray meets the plane at z = dist / w.
     dist: f64,
@@ -82,15 +82,20 @@ impl Billboard {
         // On the axis the facing is undefined: face the camera's view instead (stable).
         let n = if dist > 1e-9 && dist.is_finite() { eye_rel / dist } else { -proj.forward };
         let t = DVec2::new(n.y, -n.x);
-        let yaw = n.x.atan2(n.y);
         let depth = (-eye_rel).dot(proj.forward);
-        let rays = Rays::new(proj, eye_rel, n, t, radius);
-        let mut bb = Billboard { eye_rel, n, t, yaw, radius, height, depth, cols: (0, proj.width), rays };
-        if !cull {
-            return Some(bb);
+        let rays = Rays::default();
+        let mut bb = Billboard { eye_rel, n, t, yaw: 0.0, radius, height, depth, cols: (0, proj.width), rays };
+        if cull {
+            bb.cols = bb.column_range(proj)?;
+            if !bb.vertically_visible(proj) {
+                return None;
+            }
         }
-        bb.cols = bb.column_range(proj)?;
-        bb.vertically_visible(proj).then_some(bb)
+        // What only a drawn billboard needs, after the cull, which does not use it: most of
+        // a large scene's sprites are culled (forest: two in three).
+        bb.yaw = n.x.atan2(n.y);
+        bb.rays = Rays::new(proj, eye_rel, n, t, radius);
+        Some(bb)
     }
 
     /// Screen columns of the segment base ± R·t after clipping it to the near plane.
