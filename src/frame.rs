@@ -344,7 +344,8 @@ impl Renderer {
         let skip_hidden = occlusion && self.options.hidden;
         let mut cov = Coverage::new(w, h);
         let t0 = Instant::now();
-        let visible = self.begin_frame(scene, &proj);
+        let all = self.begin_frame(scene, &proj);
+        let visible = front_to_back(&all);
         let t1 = Instant::now();
         // Only a sprite that needs a fresh, large morph costs enough to be worth testing (one
         // with a reference view or a kept morph costs little to draw: its hidden pixels are
@@ -367,7 +368,7 @@ impl Renderer {
             let end = (start + size).min(visible.len());
             let batch: Vec<&Visible> = (start..end)
                 .filter(|&i| !(fresh[i] && cov.hides_billboard(&proj, &visible[i].billboard)))
-                .map(|i| &visible[i])
+                .map(|i| visible[i])
                 .collect();
             let views = self.choose_views(scene, &batch);
             if last_fresh.is_some_and(|last| end <= last) {
@@ -384,7 +385,7 @@ impl Renderer {
         let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, (&mut packed, &mut strip_ns));
         (self.packed, self.strip_ns) = (packed, strip_ns);
         let t3 = Instant::now();
-        self.end_frame(scene, &visible, hidden);
+        self.end_frame(scene, &all, hidden);
         let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
         self.stats.times = StageTimes { setup: ns(t0, t1), views: ns(t1, t2), strips: ns(t2, t3), ..strips };
     }
@@ -474,13 +475,14 @@ impl Renderer {
         draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
     ) -> R {
         let visible = self.begin_frame(scene, proj);
-        let all: Vec<&Visible> = visible.iter().collect();
+        let all = front_to_back(&visible);
         let result = self.draw_batch(scene, &all, draw);
         self.end_frame(scene, &visible, 0);
         result
     }
 
-    /// Starts a frame: the sprites that survive culling, set up and sorted front to back.
+    /// Starts a frame: the sprites that survive culling, set up, in the scene's order
+    /// (`front_to_back` sorts them).
     fn begin_frame(&mut self, scene: &Scene, proj: &Projection) -> Vec<Visible> {
         if self.states.len() != scene.sprites.len() {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
@@ -624,10 +626,10 @@ impl Renderer {
             .collect()
     }
 
-    /// Culls every sprite and sets up the survivors, sorted front to back by (depth, id).
+    /// Culls every sprite and sets up the survivors (in the scene's order: `front_to_back`).
     fn prepare(&mut self, scene: &Scene, proj: &Projection) -> Vec<Visible> {
         let (opts, version) = (self.options, self.lights_version);
-        let mut visible: Vec<Visible> = scene
+        let visible: Vec<Visible> = scene
             .sprites
             .par_iter()
             .zip(self.states.par_iter_mut())
@@ -635,14 +637,19 @@ impl Renderer {
             .enumerate()
             .filter_map(|(id, (s, st))| prepare_sprite(scene, proj, &opts, version, id, s, st))
             .collect();
-        // By (depth in `total_cmp`'s order, id): the keys are unique (the id breaks ties), so
-        // the order is a stable sort's. The keys are sorted with their indices and the list
-        // then put in that order (`sort_by_cached_key`): sorting the 264-byte entries
-        // themselves moved each about log₂ n times (forest: 152 → 117 µs of the serial
-        // set-up; bench-1000 64–80 → 60–65).
-        visible.sort_by_cached_key(|v| (total_order_key(v.billboard.depth), v.id));
         visible
     }
+}
+
+/// The visible sprites front to back, by (depth in `total_cmp`'s order, id): the keys are
+/// unique (the id breaks ties), so the order is a stable sort's. References are sorted, not
+/// the 264-byte entries: sorting those moved each about log₂ n times (forest: 152 → 117 µs
+/// of the serial set-up with `sort_by_cached_key`, which still moved each once, half of the
+/// set-up's instructions on the calling thread).
+fn front_to_back(visible: &[Visible]) -> Vec<&Visible> {
+    let mut order: Vec<&Visible> = visible.iter().collect();
+    order.sort_unstable_by_key(|v| (total_order_key(v.billboard.depth), v.id));
+    order
 }
 
 /// An integer whose order is `f64::total_cmp`'s (the same bit transform).
