@@ -131,6 +131,9 @@ pub struct StageTimes {
     pub sprites: u64,
     pub background: u64,
     pub pack: u64,
+    /// The strips' threads waiting: the threads × the wall time of the strips' queue, less the
+    /// strips' CPU time (each thread's start and end not in step).
+    pub idle: u64,
 }
 
 /// Counts of the last frame.
@@ -421,17 +424,27 @@ impl Renderer {
         jobs.sort_by_key(|&(s, ..)| (std::cmp::Reverse(strip_ns[s]), s));
         // A buffer and drawers for each thread, reused by its strips (the drawers' scratch,
         // zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
+        let queue = Instant::now();
         let times: Vec<[u64; 4]> = run_in_order(
             jobs.iter_mut().collect(),
             || (StripBuffer::default(), Drawers::new(&opts)),
             |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
         );
+        let queue = queue.elapsed().as_nanos() as u64 * rayon::current_num_threads().min(n) as u64;
         for ((s, bytes, _), t) in jobs.into_iter().zip(&times) {
             (packed[s], strip_ns[s]) = (bytes, t.iter().sum());
         }
+        let idle = queue.saturating_sub(strip_ns.iter().sum());
         let copy = copy_strips(packed, out.data_mut(), w);
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
-        StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3) + copy, ..StageTimes::default() }
+        StageTimes {
+            clear: sum(0),
+            sprites: sum(1),
+            background: sum(2),
+            pack: sum(3) + copy,
+            idle,
+            ..StageTimes::default()
+        }
     }
 
     /// The reference compositor: the same sprites, shaded and resampled by the same code, but

@@ -44,7 +44,7 @@ pub struct Timing {
 type StageOf = fn(&StageTimes) -> u64;
 
 /// The stages `Timing::stages` names, in order, with how each is read from `StageTimes`.
-const STAGES: [(&str, StageOf); 7] = [
+const STAGES: [(&str, StageOf); 8] = [
     ("setup", |t| t.setup),
     ("views", |t| t.views),
     ("strips", |t| t.strips),
@@ -52,6 +52,7 @@ const STAGES: [(&str, StageOf); 7] = [
     ("sprites", |t| t.sprites),
     ("background", |t| t.background),
     ("pack", |t| t.pack),
+    ("idle", |t| t.idle),
 ];
 
 impl Timing {
@@ -100,8 +101,8 @@ impl Timing {
     pub fn stages_text(&self) -> String {
         let get = |name: &str| self.stages.iter().find(|(k, _)| *k == name).map_or(0.0, |s| s.1);
         format!(
-            "median ms per frame: set-up {:.2}, views and morphs {:.2}, strips {:.2} (CPU over threads: sprites {:.2}, background {:.2}, packing {:.2}, clearing {:.2})",
-            get("setup"), get("views"), get("strips"), get("sprites"), get("background"), get("pack"), get("clear")
+            "median ms per frame: set-up {:.2}, views and morphs {:.2}, strips {:.2} (CPU over threads: sprites {:.2}, background {:.2}, packing {:.2}, clearing {:.2}; the strips' threads idle {:.2})",
+            get("setup"), get("views"), get("strips"), get("sprites"), get("background"), get("pack"), get("clear"), get("idle")
         )
     }
 
@@ -190,7 +191,7 @@ mod tests {
         let scene = Scene::empty(64, 48);
         let t = run(&scene, Path::Sway, 3, RenderOptions::default(), (64, 48), |_| {});
         let names: Vec<&str> = t.stages.iter().map(|s| s.0).collect();
-        assert_eq!(names, ["setup", "views", "strips", "clear", "sprites", "background", "pack"]);
+        assert_eq!(names, ["setup", "views", "strips", "clear", "sprites", "background", "pack", "idle"]);
         let get = |n: &str| t.stages.iter().find(|s| s.0 == n).unwrap().1;
         assert!(get("strips") > 0.0 && get("background") > 0.0, "{:?}", t.stages);
         assert!(t.to_json().contains("\"stages_ms\": {\"setup\": "), "{}", t.to_json());
