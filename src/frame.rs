@@ -679,20 +679,22 @@ const PAR_MIN: usize = 256;
 /// The views the sprites are shaded from, set up for their mode (in parallel; most are the
 /// chosen view itself, borrowed).
 fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) -> Vec<Cow<'a, View>> {
-    batch
-        .par_iter()
-        .with_min_len(PAR_MIN)
-        .zip(chosen)
-        .map(|(v, chosen)| {
-            // The asset whose layers the mode shades (derived ones for the image-only modes).
-            let s = &scene.sprites[v.id];
-            let asset = scene.assets[s.asset].for_mode(v.mode);
-            let view = Cow::Borrowed(chosen.view());
-            let pose =
-                crate::derive::Pose { facing_yaw: v.billboard.yaw as f32, yaw: s.yaw as f32, scale: s.scale as f32 };
-            crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
-        })
-        .collect()
+    let prepare = |(v, chosen): (&&Visible, &'a Chosen)| {
+        // The asset whose layers the mode shades (derived ones for the image-only modes).
+        let s = &scene.sprites[v.id];
+        let asset = scene.assets[s.asset].for_mode(v.mode);
+        let view = Cow::Borrowed(chosen.view());
+        let pose = crate::derive::Pose { facing_yaw: v.billboard.yaw as f32, yaw: s.yaw as f32, scale: s.scale as f32 };
+        crate::derive::prepare_view(asset, view, v.mode, &pose, &v.lights, scene.shading.ambient)
+    };
+    // Only the hull-shadow mode does work here (it shades the whole view); for every other
+    // mode a sprite's step borrows its view, and handing the list to the pool cost more than
+    // the step (bench-1000 on two threads: about 60 µs of wall time in parallel).
+    if batch.iter().any(|v| v.mode == Mode::HullShadow) {
+        batch.par_iter().with_min_len(PAR_MIN).zip(chosen).map(prepare).collect()
+    } else {
+        batch.iter().zip(chosen).map(prepare).collect()
+    }
 }
 
 /// Records in `cov` what the batch's sprites will make opaque, strip by strip in parallel
