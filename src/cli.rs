@@ -212,7 +212,7 @@ pub struct TimedemoArgs {
 
 #[derive(Args, Debug)]
 pub struct ShadeArgs {
-    /// Sprite asset folder (with sprite.toml).
+    /// Sprite asset folder (with sprite.toml), or its sprite.toml.
     pub sprite: PathBuf,
     /// Viewing yaw in degrees (object frame).
     #[arg(long, allow_hyphen_values = true)]
@@ -560,7 +560,13 @@ fn shade(a: ShadeArgs) -> Result<()> {
     // The bounds a scene file has for the same values.
     check_view_values(a.yaw, a.ambient, a.lights.len())?;
     check_png_out(&a.out)?;
-    let asset = crate::asset::SpriteAsset::load(&a.sprite)?;
+    // The folder, or its sprite.toml named directly (as the scene files' `asset` keys name
+    // folders, but a user may well point at the file).
+    let dir = match a.sprite.file_name() {
+        Some(name) if name == "sprite.toml" && a.sprite.is_file() => a.sprite.parent().unwrap_or(Path::new(".")),
+        _ => a.sprite.as_path(),
+    };
+    let asset = crate::asset::SpriteAsset::load(dir)?;
     for n in &asset.notes {
         eprintln!("note: {n}");
     }

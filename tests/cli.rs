@@ -384,3 +384,25 @@ fn every_skip_has_a_switch() {
         assert!(help.contains(s), "timedemo --help lacks {s}");
     }
 }
+
+#[test]
+fn shade_takes_the_folder_or_its_sprite_toml() {
+    // A user may point at the asset's sprite.toml rather than its folder: the same image.
+    let dir = temp_dir("shadetoml");
+    let sprite = dir.join("sprite");
+    write_sprite(&sprite, 8, 16, 3, false);
+    let shade = |path: &Path, out: &Path| {
+        let args =
+            ["shade", path.to_str().unwrap(), "--yaw", "30", "--light", "1,1,1,1", "--out", out.to_str().unwrap()];
+        run(&args)
+    };
+    let (a, b) = (dir.join("a.png"), dir.join("b.png"));
+    assert_eq!(shade(&sprite, &a).status.code(), Some(0));
+    let o = shade(&sprite.join("sprite.toml"), &b);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // Another file is still not a folder: an error that names it, exit status 2.
+    let o = shade(&sprite.join("albedo_00.png"), &b);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("albedo_00.png"), "{}", stderr(&o));
+}
