@@ -487,10 +487,10 @@ impl Renderer {
         proj: &Projection,
         draw: impl FnOnce(&[DrawSprite], &[SpriteShader]) -> R,
     ) -> R {
-        let visible = self.begin_frame(scene, proj);
-        let all = front_to_back(&visible);
-        let result = self.draw_batch(scene, &all, draw);
-        self.end_frame(scene, &visible, 0);
+        let all = self.begin_frame(scene, proj);
+        let visible = front_to_back(&all);
+        let result = self.draw_batch(scene, &visible, draw);
+        self.end_frame(scene, &all, 0);
         result
     }
 
@@ -676,8 +676,8 @@ fn total_order_key(x: f64) -> i64 {
 /// finer their tasks' hand-offs cost more than it on two threads.
 const PAR_MIN: usize = 256;
 
-/// The views the sprites are shaded from, set up for their mode (in parallel; most are the
-/// chosen view itself, borrowed).
+/// The views the sprites are shaded from, set up for their mode (most are the chosen view
+/// itself, borrowed; in parallel where one is pre-shaded).
 fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) -> Vec<Cow<'a, View>> {
     let prepare = |(v, chosen): (&&Visible, &'a Chosen)| {
         // The asset whose layers the mode shades (derived ones for the image-only modes).
