@@ -274,11 +274,8 @@ pub struct Renderer {
     lights_seen: Vec<crate::scene::Light>,
     lights_version: u64,
     colors: Vec<Vec3>,
-    /// Each strip's finished bytes (row-major, its own width), kept between frames.
-    packed: Vec<Vec<[u8; 4]>>,
-    /// Each strip's CPU time in the last frame, in nanoseconds: the strips go to the tasks
-    /// the costliest first.
-    strip_ns: Vec<u64>,
+    /// What each strip keeps between frames.
+    strips: StripsKept,
     pub options: RenderOptions,
     pub stats: FrameStats,
 }
@@ -312,8 +309,7 @@ impl Renderer {
             lights_seen: Vec::new(),
             lights_version: 0,
             colors: Vec::new(),
-            packed: Vec::new(),
-            strip_ns: Vec::new(),
+            strips: StripsKept::default(),
             options: RenderOptions::default(),
             stats: FrameStats::default(),
         }
@@ -384,9 +380,9 @@ impl Renderer {
         let hidden = visible.len() - kept.len();
         let t2 = Instant::now();
         // Taken out for the pass: the strips' shaders borrow the rest of `self`.
-        let (mut packed, mut strip_ns) = (std::mem::take(&mut self.packed), std::mem::take(&mut self.strip_ns));
-        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, (&mut packed, &mut strip_ns));
-        (self.packed, self.strip_ns) = (packed, strip_ns);
+        let mut strips_kept = std::mem::take(&mut self.strips);
+        let strips = self.draw_strips(scene, &proj, &kept, &chosen, out, &mut strips_kept);
+        self.strips = strips_kept;
         let t3 = Instant::now();
         self.end_frame(scene, &all, hidden);
         let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
@@ -403,13 +399,13 @@ impl Renderer {
         kept: &[&Visible],
         chosen: &[Chosen],
         out: &mut Pixmap,
-        (packed, strip_ns): (&mut Vec<Vec<[u8; 4]>>, &mut Vec<u64>),
+        StripsKept { packed, strip_ns, buckets }: &mut StripsKept,
     ) -> StageTimes {
         let w = proj.width as usize;
         let opts = self.options;
         let views = prepare_views(scene, kept, chosen);
         let (draws, shaders) = self.plan(scene, kept, &views);
-        let buckets = strip_buckets(&draws, w);
+        strip_buckets(&draws, w, buckets);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg };
         let avx2 = opts.avx2 && crate::simd::avx2_available();
@@ -419,8 +415,9 @@ impl Renderer {
         // The strips the costliest first, by their time in the last frame (ties by index),
         // so that the last strips the tasks take are cheap ones and the tasks end together.
         // Which task draws a strip changes none of its bytes.
-        let mut jobs: Vec<(usize, Vec<[u8; 4]>, Vec<usize>)> =
-            packed.iter_mut().zip(buckets).enumerate().map(|(s, (p, b))| (s, std::mem::take(p), b)).collect();
+        let mut jobs: Vec<(usize, Vec<[u8; 4]>, Vec<usize>)> = (packed.iter_mut().zip(buckets.iter_mut()).enumerate())
+            .map(|(s, (p, b))| (s, std::mem::take(p), std::mem::take(b)))
+            .collect();
         jobs.sort_by_key(|&(s, ..)| (std::cmp::Reverse(strip_ns[s]), s));
         // A buffer and drawers for each thread, reused by its strips (the drawers' scratch,
         // zeroed when made, cost 1.5% of bench-1000's instructions made per strip).
@@ -431,8 +428,8 @@ impl Renderer {
             |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
         );
         let queue = queue.elapsed().as_nanos() as u64 * rayon::current_num_threads().min(n) as u64;
-        for ((s, bytes, _), t) in jobs.into_iter().zip(&times) {
-            (packed[s], strip_ns[s]) = (bytes, t.iter().sum());
+        for ((s, bytes, order), t) in jobs.into_iter().zip(&times) {
+            (packed[s], strip_ns[s], buckets[s]) = (bytes, t.iter().sum(), order);
         }
         let idle = queue.saturating_sub(strip_ns.iter().sum());
         let copy = copy_strips(packed, out.data_mut(), w);
@@ -709,10 +706,11 @@ fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: 
     });
 }
 
-/// Per strip of a `w`-column frame, the sprites (indices into `draws`, front to back) whose
-/// columns meet it.
-fn strip_buckets(draws: &[DrawSprite], w: usize) -> Vec<Vec<usize>> {
-    let mut buckets = vec![Vec::new(); w.div_ceil(STRIP)];
+/// Per strip of a `w`-column frame, into `buckets` (last frame's, refilled: their memory is
+/// kept), the sprites (indices into `draws`, front to back) whose columns meet it.
+fn strip_buckets(draws: &[DrawSprite], w: usize, buckets: &mut Vec<Vec<usize>>) {
+    buckets.resize_with(w.div_ceil(STRIP), Vec::new);
+    buckets.iter_mut().for_each(Vec::clear);
     for (i, d) in draws.iter().enumerate() {
         let (a, b) = d.billboard.cols;
         let b = (b as usize).min(w);
@@ -722,7 +720,6 @@ fn strip_buckets(draws: &[DrawSprite], w: usize) -> Vec<Vec<usize>> {
             }
         }
     }
-    buckets
 }
 
 fn shader_for<'a>(
@@ -865,6 +862,19 @@ impl StripBuffer {
         self.drawn.resize(n, (0, 0));
         self.width = n;
     }
+}
+
+/// What each strip keeps between frames, by strip: the memory of its bytes and of its list of
+/// sprites, and its cost.
+#[derive(Default)]
+struct StripsKept {
+    /// Finished bytes (row-major, the strip's own width).
+    packed: Vec<Vec<[u8; 4]>>,
+    /// CPU time in the last frame, in nanoseconds: the strips go to the threads the costliest
+    /// first.
+    strip_ns: Vec<u64>,
+    /// The last frame's sprites (`strip_buckets`), refilled each frame.
+    buckets: Vec<Vec<usize>>,
 }
 
 /// What every strip's pass shares: the frame's sprites, their shaders and the background.
