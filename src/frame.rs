@@ -668,8 +668,8 @@ fn total_order_key(x: f64) -> i64 {
     bits ^ (((bits >> 63) as u64) >> 1) as i64
 }
 
-/// The fewest sprites a task of the per-sprite steps (the cull, the views' and the shaders'
-/// set-up) takes: their work a sprite is small (0.06–0.3 µs for a reference view), and split
+/// The fewest sprites a task of the per-sprite steps (the cull, the shaders' set-up, and the
+/// views' set-up where it runs in parallel) takes: their work a sprite is small (0.06–0.3 µs for a reference view), and split
 /// finer their tasks' hand-offs cost more than it on two threads.
 const PAR_MIN: usize = 256;
 
