@@ -212,23 +212,31 @@ impl Window {
                 let clear = _mm256_cmpeq_epi32(_mm256_srli_epi32::<24>(texel), zero);
                 let kept = bits & !(_mm256_movemask_ps(_mm256_castsi256_ps(clear)) as u8);
                 let perm = lanes_i32(&LEFT_PACK[kept as usize]);
-                // Safety: the stores write eight u32 at m, and m ≤ 8c (at most eight rows were
-                // kept from each earlier eight), so m + 8 ≤ 64: inside each array.
+                // Safety: the stores write eight u32 or f32 at m, and m ≤ 8c (at most eight rows
+                // were kept from each earlier eight), so m + 8 ≤ 64: inside each array (the
+                // alpha plane, flattened, is 64 floats too).
                 unsafe {
                     let store = |a: &mut [u32; WINDOW], v| _mm256_storeu_si256(a.as_mut_ptr().add(m).cast(), v);
                     store(&mut self.at, _mm256_permutevar8x32_epi32(row, perm));
                     store(&mut self.rows, _mm256_permutevar8x32_epi32(r, perm));
-                    store(&mut self.packed, _mm256_permutevar8x32_epi32(texel, perm));
+                    let texel = _mm256_permutevar8x32_epi32(texel, perm);
+                    store(&mut self.packed, texel);
+                    // Their alphas at once: byte / 255, the division `unpack_texel`'s table
+                    // holds (an integer below 2²⁴ converts exactly; the quotient is rounded
+                    // the same way).
+                    let alpha =
+                        _mm256_div_ps(_mm256_cvtepi32_ps(_mm256_srli_epi32::<24>(texel)), _mm256_set1_ps(255.0));
+                    _mm256_storeu_ps(self.texels[3].as_flattened_mut().as_mut_ptr().add(m), alpha);
                 }
                 m += kept.count_ones() as usize;
             }
             row = _mm256_add_epi32(row, step);
         }
-        // The kept texels decoded by the tables, one load a component (gathers from the
-        // tables were slower on an EPYC: microcoded).
+        // The kept texels' colours decoded by the table, one load a component (gathers from
+        // the table were slower on an EPYC: microcoded).
         for k in 0..m {
             let texel = unpack_texel(decode, self.packed[k % WINDOW]);
-            for (plane, v) in self.texels.iter_mut().zip(texel) {
+            for (plane, v) in self.texels[..3].iter_mut().zip(texel) {
                 plane.as_flattened_mut()[k % WINDOW] = v;
             }
         }
@@ -257,6 +265,82 @@ impl Window {
         // The bits of the pixels now opaque, in a loop of their own, which vectorises (an OR
         // of integers: the same word in any order; in the loop above, they took six
         // instructions a pixel).
+        let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
+        self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
+    }
+}
+
+impl Window {
+    /// `composite` of the `m` shaded pixels whose encoded colours are the planes `self.rgb`
+    /// (`encode_planes`), eight pixels at a time in AVX2: each eight are loaded from their rows,
+    /// transposed to planes, composited in one vector operation a component and transposed
+    /// back (the same operations a pixel as `composite`, in the same order: the same bits,
+    /// tested); the last, partial eight a pixel at a time. Where `composite` loaded, assembled
+    /// and stored each pixel in a dozen instructions, with the encoded colours first
+    /// transposed into pixels.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn composite_avx2(&mut self, m: usize, (accum, stride): (&mut [[f32; 4]], usize), y0: usize) -> u64 {
+        use std::arch::x86_64::*;
+        let m = m.min(WINDOW);
+        let window = &mut accum[y0 * stride..];
+        let a = self.texels[3].as_flattened();
+        let [r, g, b] = &self.rgb;
+        let (r, g, b) = (r.as_flattened(), g.as_flattened(), b.as_flattened());
+        let whole = m / LANES;
+        for k in 0..whole {
+            let at: &[u32; LANES] = self.at[k * LANES..][..LANES].try_into().expect("8 rows");
+            // Every pixel of the eight inside `window`: the largest row's index checked once.
+            let last = at.iter().fold(0, |hi, &i| hi.max(i)) as usize;
+            assert!(last * stride < window.len(), "a composited row outside the column");
+            let ptr = window.as_mut_ptr().cast::<f32>();
+            let px = |j: usize| at[j] as usize * stride * 4;
+            // Safety: each pointer is to pixel `at[j]·stride` of `window`, and every such index
+            // is at most `last·stride`, checked above to be inside it; the loads and stores are
+            // of its four floats (unaligned ones). The rows are distinct (a window's pixels are
+            // gathered once each), so no two lanes store to the same pixel.
+            unsafe {
+                // Lanes 0–3: pixels j, 4–7: pixels j + 4 (the halves' transposes give
+                // planes in pixel order).
+                let load = |j: usize| _mm256_set_m128(_mm_loadu_ps(ptr.add(px(j + 4))), _mm_loadu_ps(ptr.add(px(j))));
+                let (v0, v1, v2, v3) = (load(0), load(1), load(2), load(3));
+                let (t0, t1) = (_mm256_unpacklo_ps(v0, v1), _mm256_unpackhi_ps(v0, v1));
+                let (t2, t3) = (_mm256_unpacklo_ps(v2, v3), _mm256_unpackhi_ps(v2, v3));
+                let pr = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let pg = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let pb = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let pa = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let plane = |s: &[f32]| _mm256_loadu_ps(s[k * LANES..][..LANES].as_ptr());
+                // `composite`'s w = (1 − p.w)·a and q = p + w·(r, g, b, 1) (w·1 is w).
+                let w = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(1.0), pa), plane(a));
+                let qr = _mm256_add_ps(pr, _mm256_mul_ps(w, plane(r)));
+                let qg = _mm256_add_ps(pg, _mm256_mul_ps(w, plane(g)));
+                let qb = _mm256_add_ps(pb, _mm256_mul_ps(w, plane(b)));
+                let qa = _mm256_add_ps(pa, _mm256_mul_ps(w, _mm256_set1_ps(1.0)));
+                _mm256_storeu_ps(self.alpha[k * LANES..][..LANES].as_mut_ptr(), qa);
+                let (u0, u1) = (_mm256_unpacklo_ps(qr, qg), _mm256_unpackhi_ps(qr, qg));
+                let (u2, u3) = (_mm256_unpacklo_ps(qb, qa), _mm256_unpackhi_ps(qb, qa));
+                let out = [
+                    _mm256_shuffle_ps::<0x44>(u0, u2),
+                    _mm256_shuffle_ps::<0xEE>(u0, u2),
+                    _mm256_shuffle_ps::<0x44>(u1, u3),
+                    _mm256_shuffle_ps::<0xEE>(u1, u3),
+                ];
+                for (j, v) in out.into_iter().enumerate() {
+                    _mm_storeu_ps(ptr.add(px(j)), _mm256_castps256_ps128(v));
+                    _mm_storeu_ps(ptr.add(px(j + 4)), _mm256_extractf128_ps::<1>(v));
+                }
+            }
+        }
+        // The rest a pixel at a time, as `composite` does each.
+        for j in whole * LANES..m {
+            let p = &mut window[self.at[j] as usize * stride];
+            let v = Vec4::from_array(*p);
+            let w = (1.0 - v.w) * a[j];
+            let q = v + Vec4::splat(w) * Vec4::new(r[j], g[j], b[j], 1.0);
+            *p = q.to_array();
+            self.alpha[j] = q.w;
+        }
         let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
         self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
     }
@@ -310,6 +394,19 @@ fn encode_blocks(rgb: &Lanes3, blocks: usize, out: &mut [[f32; 4]; WINDOW]) {
             let pixels = glam::Mat4::from_cols(lanes(0), lanes(1), lanes(2), Vec4::ONE).transpose();
             for (c, o) in out.iter_mut().enumerate() {
                 *o = pixels.col(c).to_array();
+            }
+        }
+    }
+}
+
+/// `encode_fast` of the first `blocks` blocks of the colour planes, in place: the planes the
+/// AVX2 compositing (`Window::composite_avx2`) reads.
+#[inline(always)]
+fn encode_planes(rgb: &mut Lanes3, blocks: usize) {
+    for plane in rgb.iter_mut() {
+        for block in plane.iter_mut().take(blocks.min(BLOCKS)) {
+            for v in block.iter_mut() {
+                *v = encode_fast(*v);
             }
         }
     }
@@ -454,6 +551,13 @@ impl<C: Default> ColumnDrawer<C> {
             }
             // Encoded in whole blocks (one vector operation a block and plane), and composited
             // on the encoded values.
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                encode_planes(&mut win.rgb, m.div_ceil(LANES));
+                // Safety: `avx2` is set only where the CPU has AVX2 (`set_avx2`).
+                *bits |= unsafe { win.composite_avx2(m, (accum, stride), y0) };
+                continue;
+            }
             encode_blocks(&win.rgb, m.div_ceil(LANES), &mut win.encoded);
             *bits |= win.composite(m, (accum, stride), y0);
         }
@@ -552,6 +656,58 @@ mod tests {
             for k in 0..m {
                 prop_assert_eq!(texel_of(&a.texels, k).map(f32::to_bits), texel_of(&b.texels, k).map(f32::to_bits));
             }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    proptest! {
+        /// The AVX2 compositing (from encoded planes) gives the pixels, alphas and opaque bits
+        /// that the encoding into pixels and `composite` give, to the bit, for any rows of a
+        /// window (all 64, none, runs with gaps), strides of a whole strip and a narrow last
+        /// one, and pixels transparent, partly covered and opaque (NaN and negative values
+        /// too: the same operations give the same bits).
+        #[test]
+        fn composite_avx2_is_composite(
+            rows in any::<u64>(),
+            stride in prop_oneof![Just(16usize), Just(5usize), Just(1usize)],
+            y0 in prop_oneof![Just(0usize), Just(64usize)],
+            pixels in prop::collection::vec(
+                prop_oneof![Just([0.0f32; 4]), Just([0.2, 0.1, 0.05, 0.999]), any::<[f32; 4]>().prop_map(|p| p.map(|v| v % 2.0))],
+                128 * 16,
+            ),
+            planes in prop::collection::vec(prop_oneof![Just(0.0f32), Just(1.0), -0.5f32..1.5, any::<f32>()], 4 * 64),
+        ) {
+            if !crate::simd::avx2_available() {
+                return Ok(());
+            }
+            let (mut a, mut b) = (Window::default(), Window::default());
+            let at: Vec<u32> = (0..64).filter(|&i| rows >> i & 1 == 1).collect();
+            let m = at.len();
+            for w in [&mut a, &mut b] {
+                w.at[..m].copy_from_slice(&at);
+                for k in 0..4 {
+                    for j in 0..64 {
+                        let v = planes[k * 64 + j];
+                        // Alphas in [0, 1], as texels' are; colours anything.
+                        let v = if k == 3 { v.abs().min(1.0) } else { v };
+                        if k < 3 {
+                            w.rgb[k][j / LANES][j % LANES] = v;
+                        }
+                        w.texels[k][j / LANES][j % LANES] = v;
+                    }
+                }
+            }
+            let h = y0 + 64;
+            let (mut pa, mut pb) = (pixels[..h * stride].to_vec(), pixels[..h * stride].to_vec());
+            encode_blocks(&a.rgb, m.div_ceil(LANES), &mut a.encoded);
+            let bits_a = a.composite(m, (&mut pa, stride), y0);
+            encode_planes(&mut b.rgb, m.div_ceil(LANES));
+            // Safety: AVX2 is available (tested above).
+            let bits_b = unsafe { b.composite_avx2(m, (&mut pb, stride), y0) };
+            prop_assert_eq!(bits_a, bits_b);
+            prop_assert_eq!(a.alpha[..m].iter().map(|v| v.to_bits()).collect::<Vec<_>>(), b.alpha[..m].iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+            let bits = |p: &[[f32; 4]]| p.iter().map(|q| q.map(f32::to_bits)).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&pa), bits(&pb));
         }
     }
 
