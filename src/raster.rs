@@ -288,12 +288,13 @@ impl Window {
         let [r, g, b] = &self.rgb;
         let (r, g, b) = (r.as_flattened(), g.as_flattened(), b.as_flattened());
         let whole = m / LANES;
+        // Every pixel inside `window`: the largest row's index checked once for all of them
+        // (a reduction that vectorises), not once each eight.
+        let last = self.at[..whole * LANES].iter().copied().max().unwrap_or(0) as usize;
+        assert!(whole == 0 || last * stride < window.len(), "a composited row outside the column");
+        let ptr = window.as_mut_ptr().cast::<f32>();
         for k in 0..whole {
             let at: &[u32; LANES] = self.at[k * LANES..][..LANES].try_into().expect("8 rows");
-            // Every pixel of the eight inside `window`: the largest row's index checked once.
-            let last = at.iter().fold(0, |hi, &i| hi.max(i)) as usize;
-            assert!(last * stride < window.len(), "a composited row outside the column");
-            let ptr = window.as_mut_ptr().cast::<f32>();
             let px = |j: usize| at[j] as usize * stride * 4;
             // Safety: each pointer is to pixel `at[j]·stride` of `window`, and every such index
             // is at most `last·stride`, checked above to be inside it; the loads and stores are
