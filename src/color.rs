@@ -265,6 +265,39 @@ pub fn pixels_to_u8(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
     }
 }
 
+/// `pixels_to_u8` eight pixels at a time in AVX2 (`src` and `dst` the same length): the same
+/// clamps and rounding (`num::round_index`: 2²³ added, the byte then the sum's lowest bits),
+/// the lanes then narrowed by two saturating packs and one permutation (every lane is already
+/// 0..=255, so the packs saturate nothing), where the compiler's narrowing of the loop above
+/// took twelve shuffles for eight pixels; the last, partial eight by `pixels_to_u8`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(crate) fn pixels_to_u8_avx2(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
+    use std::arch::x86_64::*;
+    let n = src.len().min(dst.len());
+    let (src, src_rest) = src[..n].as_chunks::<8>();
+    let (dst, dst_rest) = dst[..n].as_chunks_mut::<8>();
+    let (scale, zero, magic) = (_mm256_set1_ps(255.0), _mm256_setzero_ps(), _mm256_set1_ps(crate::num::MAGIC));
+    let (low, order) = (_mm256_set1_epi32(0xff), _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7));
+    for (s, d) in src.iter().zip(dst) {
+        let f: &[f32; 32] = s.as_flattened().try_into().expect("8 pixels");
+        let lanes = |i: usize| {
+            // Safety: reads floats 8i..8i + 8 of the 32 (i < 4).
+            let v = _mm256_mul_ps(unsafe { _mm256_loadu_ps(f[8 * i..][..8].as_ptr()) }, scale);
+            // `num::clamp`: max(v, 0) is v > 0 ? v : 0 (NaN to 0), min(v, 255) v < 255 ? v : 255.
+            let v = _mm256_min_ps(_mm256_max_ps(v, zero), scale);
+            _mm256_and_si256(_mm256_castps_si256(_mm256_add_ps(v, magic)), low)
+        };
+        // Per 128-bit half, the packs give pixels 0, 2, 4, 6 (lower) and 1, 3, 5, 7 (upper).
+        let words =
+            _mm256_packus_epi16(_mm256_packus_epi32(lanes(0), lanes(1)), _mm256_packus_epi32(lanes(2), lanes(3)));
+        let bytes = _mm256_permutevar8x32_epi32(words, order);
+        // Safety: writes the 32 bytes of `d`.
+        unsafe { _mm256_storeu_si256(d.as_flattened_mut().as_mut_ptr().cast(), bytes) };
+    }
+    pixels_to_u8(src_rest, dst_rest);
+}
+
 /// A linear-light RGBA image, row-major, top row first, straight alpha.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearImage {
@@ -328,6 +361,47 @@ pub fn save_rgba8(img: &image::RgbaImage, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2 packing gives `pixels_to_u8`'s bytes: every exact half-step (ties to even),
+    /// the values just beside them, out-of-range values, ±0, ±∞ and NaN, in strips of every
+    /// length up to 40 pixels (whole eights and a partial last one).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn pixels_to_u8_avx2_is_pixels_to_u8() {
+        if !crate::simd::avx2_available() {
+            return;
+        }
+        let mut values: Vec<f32> = (0..=510).map(|k| k as f32 / 510.0).collect();
+        values.extend((0..=510).flat_map(|k| {
+            let v = k as f32 / 510.0;
+            [v.next_up(), v.next_down()]
+        }));
+        values.extend([-0.0, -1e-30, -3.0, 1.5, 7e30, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN]);
+        // A spread of ordinary values too (a fixed linear congruential sequence).
+        let mut x = 12345u32;
+        values.extend((0..4000).map(|_| {
+            x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (x >> 8) as f32 / (1 << 24) as f32 * 1.2 - 0.1
+        }));
+        let pixels: Vec<[f32; 4]> =
+            values.chunks(4).filter(|c| c.len() == 4).map(|c| [c[0], c[1], c[2], c[3]]).collect();
+        for start in 0..8 {
+            for len in 0..=40 {
+                let src = &pixels[start..][..len];
+                let (mut want, mut got) = (vec![[0u8; 4]; len], vec![[7u8; 4]; len]);
+                pixels_to_u8(src, &mut want);
+                // Safety: AVX2 is available (tested above).
+                unsafe { pixels_to_u8_avx2(src, &mut got) };
+                assert_eq!(want, got, "pixels {start}..{}", start + len);
+            }
+        }
+        let all = pixels.len();
+        let (mut want, mut got) = (vec![[0u8; 4]; all], vec![[7u8; 4]; all]);
+        pixels_to_u8(&pixels, &mut want);
+        // Safety: as above.
+        unsafe { pixels_to_u8_avx2(&pixels, &mut got) };
+        assert_eq!(want, got);
+    }
 
     #[test]
     fn pixel_to_u8_rounds_to_nearest_ties_to_even() {

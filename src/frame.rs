@@ -906,7 +906,7 @@ impl StripPass<'_> {
         let t2 = Instant::now();
         fill_strip_dispatched(avx2, self.bg, x0, h, &mut buf.pixels, (&buf.opaque, h.div_ceil(64)), &buf.drawn);
         let t3 = Instant::now();
-        pack_strip_dispatched(avx2, &buf.pixels, out);
+        pack_strip_dispatched(avx2, &buf.pixels, out, avx2);
         let t4 = Instant::now();
         [t1 - t0, t2 - t1, t3 - t2, t4 - t3].map(|d| d.as_nanos() as u64)
     }
@@ -943,7 +943,7 @@ crate::avx2_dispatch! {
 
 crate::avx2_dispatch! {
     /// `pack_strip`, in the AVX2 clone when asked.
-    fn pack_strip_dispatched(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>) = pack_strip;
+    fn pack_strip_dispatched(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>, avx2: bool) = pack_strip;
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
@@ -1105,10 +1105,16 @@ fn blit_rows(pm: &mut Pixmap, pixels: &[[f32; 4]], n: usize, x0: usize) {
 }
 
 /// Quantises a finished strip (premultiplied) into `out`, in its own row-major order: one
-/// flat loop, which vectorises.
+/// flat loop, which vectorises, or with `avx2` its AVX2 form (`pixels_to_u8_avx2`: the same
+/// bytes, about 30 instructions for eight pixels where the loop's took 40).
 #[inline(always)]
-fn pack_strip(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>) {
+fn pack_strip(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>, avx2: bool) {
     out.resize(strip.len(), [0; 4]);
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // Safety: `avx2` is true only where the CPU has AVX2 (`StripPass::run`'s callers).
+        return unsafe { crate::color::pixels_to_u8_avx2(strip, out) };
+    }
     crate::color::pixels_to_u8(strip, out);
 }
 

@@ -7,7 +7,7 @@
 
 /// 2²³: adding it to an integer-valued float below 2²³ leaves the integer in the low mantissa
 /// bits.
-const MAGIC: f32 = 8_388_608.0;
+pub(crate) const MAGIC: f32 = 8_388_608.0;
 
 /// ⌊v⌋ with v clamped to `[0, max]` first (NaN gives 0); `max` a whole number below 2²³.
 #[inline(always)]
