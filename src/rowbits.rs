@@ -12,10 +12,12 @@ fn span_mask(lo: usize, hi: usize) -> u64 {
 }
 
 /// The words of rows `first..end` (non-empty), each with the mask of its rows in the range.
+/// Over an exclusive range: an inclusive one's searches (`find_map`, `all`) compiled to
+/// functions of their own, called for every query, outside the AVX2 clones.
 #[inline]
 fn words(first: usize, end: usize) -> impl DoubleEndedIterator<Item = (usize, u64)> {
     let (w0, w1) = (first / 64, (end - 1) / 64);
-    (w0..=w1).map(move |w| {
+    (w0..w1 + 1).map(move |w| {
         let lo = if w == w0 { first % 64 } else { 0 };
         let hi = if w == w1 { (end - 1) % 64 } else { 63 };
         (w, span_mask(lo, hi))
