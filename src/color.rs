@@ -362,9 +362,9 @@ pub fn save_rgba8(img: &image::RgbaImage, path: &Path) -> Result<()> {
 mod tests {
     use super::*;
 
-    /// The AVX2 packing gives `pixels_to_u8`'s bytes: every exact half-step (ties to even),
-    /// the values just beside them, out-of-range values, ±0, ±∞ and NaN, in strips of every
-    /// length up to 40 pixels (whole eights and a partial last one).
+    /// The AVX2 packing gives `pixels_to_u8`'s bytes: the values k/510 (every step and half
+    /// step, to the float), the floats just beside them, out-of-range values, ±0, ±∞ and NaN,
+    /// in strips of every length up to 40 pixels (whole eights and a partial last one).
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn pixels_to_u8_avx2_is_pixels_to_u8() {

@@ -1112,7 +1112,8 @@ fn pack_strip(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>, avx2: bool) {
     out.resize(strip.len(), [0; 4]);
     #[cfg(target_arch = "x86_64")]
     if avx2 {
-        // Safety: `avx2` is true only where the CPU has AVX2 (`StripPass::run`'s callers).
+        // Safety: `avx2` is the flag `pack_strip_dispatched` chose its AVX2 clone by, which
+        // asserted that the CPU has AVX2 (`StripPass::run` passes the same value to both).
         return unsafe { crate::color::pixels_to_u8_avx2(strip, out) };
     }
     crate::color::pixels_to_u8(strip, out);
