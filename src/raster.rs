@@ -669,7 +669,7 @@ mod tests {
         /// too: the same operations give the same bits).
         #[test]
         fn composite_avx2_is_composite(
-            rows in any::<u64>(),
+            rows in prop_oneof![Just(0u64), Just(u64::MAX), Just(0x00ff_00ff_0f0f_7fffu64), any::<u64>()],
             stride in prop_oneof![Just(16usize), Just(5usize), Just(1usize)],
             y0 in prop_oneof![Just(0usize), Just(64usize)],
             pixels in prop::collection::vec(
