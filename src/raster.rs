@@ -253,21 +253,32 @@ impl Window {
         // loaded and added again for every pixel).
         let window = &mut accum[y0 * stride..];
         for (((&i, colour), &a), alpha) in pixels.zip(&mut self.alpha) {
-            let px = &mut window[i as usize * stride];
-            // In glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by
-            // lane, the sums p_k + w·rgb_k and p_a + w of a channel at a time, to the bit.
-            let p = Vec4::from_array(*px);
-            let w = (1.0 - p.w) * a;
-            let q = p + Vec4::splat(w) * Vec4::from_array(*colour);
-            *px = q.to_array();
-            *alpha = q.w;
+            *alpha = under_pixel(&mut window[i as usize * stride], Vec4::from_array(*colour), a);
         }
-        // The bits of the pixels now opaque, in a loop of their own, which vectorises (an OR
-        // of integers: the same word in any order; in the loop above, they took six
-        // instructions a pixel).
+        self.opaque_bits(m)
+    }
+
+    /// The bits of the first `m` pixels now opaque (by their alphas in `self.alpha`), in a
+    /// loop of their own, which vectorises (an OR of integers: the same word in any order; in
+    /// the compositing loop, they took six instructions a pixel).
+    #[inline(always)]
+    fn opaque_bits(&self, m: usize) -> u64 {
         let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
         self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
     }
+}
+
+/// Composites `colour` (r, g, b, 1) of alpha `a` under pixel `px`; returns its new alpha. In
+/// glam's four lanes (one SSE operation each): p + w·(r, g, b, 1) is, lane by lane, the sums
+/// p_k + w·rgb_k and p_a + w of a channel at a time, to the bit (what
+/// `Window::composite_avx2` does eight pixels at a time).
+#[inline(always)]
+fn under_pixel(px: &mut [f32; 4], colour: Vec4, a: f32) -> f32 {
+    let p = Vec4::from_array(*px);
+    let w = (1.0 - p.w) * a;
+    let q = p + Vec4::splat(w) * colour;
+    *px = q.to_array();
+    q.w
 }
 
 impl Window {
@@ -335,15 +346,10 @@ impl Window {
         }
         // The rest a pixel at a time, as `composite` does each.
         for j in whole * LANES..m {
-            let p = &mut window[self.at[j] as usize * stride];
-            let v = Vec4::from_array(*p);
-            let w = (1.0 - v.w) * a[j];
-            let q = v + Vec4::splat(w) * Vec4::new(r[j], g[j], b[j], 1.0);
-            *p = q.to_array();
-            self.alpha[j] = q.w;
+            let colour = Vec4::new(r[j], g[j], b[j], 1.0);
+            self.alpha[j] = under_pixel(&mut window[self.at[j] as usize * stride], colour, a[j]);
         }
-        let opaque = |(&i, &a): (&u32, &f32)| ((a >= OPAQUE) as u64) << (i % 64);
-        self.at[..m].iter().zip(&self.alpha[..m]).map(opaque).fold(0, |bits, bit| bits | bit)
+        self.opaque_bits(m)
     }
 }
 
