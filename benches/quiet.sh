@@ -3,7 +3,7 @@
 # These machines are shared: in a busy hour every frame takes up to 2x longer, and a table
 # measured then says more about the neighbours than about the code. The empty frame (the
 # background and the packing, no sprite) is the probe: a quiet hour's median is about 2.2 ms
-# on two threads of the Zen 3 EPYC, a busy one's 2.9-5.0.
+# on two threads of the Zen 3 EPYC, a busy one's 2.9-7.
 #
 # Usage: benches/quiet.sh [FLOOR_MS] [TIMEOUT_MIN] [-- timedemo.sh args...]
 #   e.g. benches/quiet.sh 2.4 90 -- 30 5
