@@ -92,6 +92,10 @@ pub struct View {
     /// compositor fetches (a quarter of the memory traffic of the f32 layer; exact for views
     /// decoded from 8-bit images, within half an 8-bit step for mip levels and morphs).
     pub packed: Vec<u32>,
+    /// Per texel (same layout), whether it is covered (albedo alpha above 0): kept instead
+    /// of the f32 albedo by a morph made for a mode that reads the albedo only packed
+    /// (`MorphParams::albedo` false), one byte a texel for sixteen; empty otherwise.
+    pub coverage: Vec<bool>,
 }
 
 impl View {
@@ -99,6 +103,17 @@ impl View {
     #[inline]
     pub fn idx(&self, c: usize, r: usize) -> usize {
         c * self.height + r
+    }
+
+    /// Whether texel `i` is covered: its albedo's alpha above 0, or its coverage flag in a
+    /// view kept without the f32 albedo (the same answer: the flag is that test, made when
+    /// the morph wrote the texel).
+    #[inline]
+    pub fn is_covered(&self, i: usize) -> bool {
+        match self.albedo.get(i) {
+            Some(a) => a[3] > 0.0,
+            None => self.coverage[i],
+        }
     }
 
     /// The bytes its layers hold on the heap (what a kept morph costs the cache).
@@ -110,6 +125,7 @@ impl View {
             + size_of_val(&self.spans[..])
             + size_of_val(&self.solid[..])
             + size_of_val(&self.packed[..])
+            + size_of_val(&self.coverage[..])
     }
 
     /// Recomputes the per-column spans and solid runs from the alpha channel, and the packed
@@ -165,6 +181,7 @@ impl View {
             spans: Vec::new(),
             solid: Vec::new(),
             packed: Vec::new(),
+            coverage: Vec::new(),
         };
         v.compute_spans();
         v
@@ -182,6 +199,7 @@ impl View {
             spans: Vec::new(),
             solid: Vec::new(),
             packed: Vec::new(),
+            coverage: Vec::new(),
         };
         for c in 0..w {
             for r in 0..h {

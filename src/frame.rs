@@ -183,9 +183,10 @@ const MORPH_CACHE_FRAMES: u64 = 90;
 
 /// The morph cache's default bound (`RenderOptions::morph_cache_bytes`): 1 GiB. Unbounded,
 /// the 120-frame sway timedemos at 1280×720 keep at most about 150 MiB of morphs in the
-/// albedo-only scenes (bench-1000, stress: 4 bytes a texel) and 720 MiB in forest, whose hull
-/// mode keeps every layer (36 bytes a texel); bounding forest to 512 MiB made its median
-/// frame 1.36× slower, to 256 MiB 2.5× (README: "Morph memory").
+/// albedo-only scenes (bench-1000, stress: 4 bytes a texel) and 421 MiB in forest, whose hull
+/// mode keeps every layer but the f32 albedo (21 bytes a texel; 720 MiB when it kept all 36);
+/// bounding forest to 512 MiB then made its median frame 1.36× slower, to 256 MiB 2.5×
+/// (README: "Morph memory").
 pub const DEFAULT_MORPH_CACHE_BYTES: usize = 1 << 30;
 
 /// Steps of the viewing yaw per radian for a view `width` texels wide: a step of 2/width
@@ -597,7 +598,7 @@ impl Renderer {
             .map(|k| {
                 let asset = scene.assets[k.asset].for_mode(k.mode);
                 let phi = k.phi(asset.view_count());
-                let params = MorphParams { layers: k.mode.shades_normals(), ..params };
+                let params = MorphParams { layers: k.mode.shades_normals(), albedo: k.mode.preshades(), ..params };
                 let view = crate::morph::select_with(asset, phi, k.level, f64::INFINITY, true, &params);
                 (
                     k,
@@ -625,7 +626,8 @@ impl Renderer {
                         let s = &scene.sprites[v.id];
                         let asset = scene.assets[s.asset].for_mode(v.mode);
                         let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
-                        let params = MorphParams { layers: v.mode.shades_normals(), ..params };
+                        let params =
+                            MorphParams { layers: v.mode.shades_normals(), albedo: v.mode.preshades(), ..params };
                         match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
                             Cow::Borrowed(b) => Chosen::Ref(b),
                             Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
@@ -687,7 +689,7 @@ fn prepare_views<'a>(scene: &Scene, batch: &[&Visible], chosen: &'a [Chosen]) ->
     // Only the hull-shadow mode does work here (it shades the whole view); for every other
     // mode a sprite's step borrows its view, and handing the list to the pool cost more than
     // the step (bench-1000 on two threads: about 60 µs of wall time in parallel).
-    if batch.iter().any(|v| v.mode == Mode::HullShadow) {
+    if batch.iter().any(|v| v.mode.preshades()) {
         batch.par_iter().with_min_len(PAR_MIN).zip(chosen).map(prepare).collect()
     } else {
         batch.iter().zip(chosen).map(prepare).collect()

@@ -86,6 +86,11 @@ pub struct MorphParams {
     /// shape it, so the albedo is the same). A morph for a mode that shades only the packed
     /// albedo the compositor reads needs none: it then keeps 4 bytes a texel, not 36.
     pub layers: bool,
+    /// Whether a morph that keeps its layers keeps the f32 albedo among them. Without it,
+    /// a flag a texel (`View::coverage`) stands in for the albedo's alpha: all that a mode
+    /// which shades from the packed albedo reads of it (the normal-map shaders' covered
+    /// neighbours). The morph then keeps 21 bytes a texel, not 36; no pixel changes.
+    pub albedo: bool,
 }
 
 impl Default for MorphParams {
@@ -97,6 +102,7 @@ impl Default for MorphParams {
             z_tolerance: 2.0,
             max_hole: 2,
             layers: true,
+            albedo: true,
         }
     }
 }
@@ -191,13 +197,27 @@ pub fn select_with<'a>(
         Plan::CrossDissolve(b) => cross_dissolve(level_of(asset, b.k0, level), level_of(asset, b.k1, level), b.frac),
         Plan::Warp(b) => warp_between(asset, b, level, p),
     };
-    Cow::Owned(if p.layers { made } else { packed_only(made) })
+    Cow::Owned(match (p.layers, p.albedo) {
+        (false, _) => packed_only(made),
+        (true, false) => without_albedo(made),
+        (true, true) => made,
+    })
+}
+
+/// `v` with its f32 albedo replaced by the coverage flags (`MorphParams::albedo`); a warp
+/// made without the albedo already has them.
+pub fn without_albedo(v: View) -> View {
+    if v.albedo.is_empty() {
+        return v;
+    }
+    let coverage = v.albedo.iter().map(|a| a[3] > 0.0).collect();
+    View { albedo: Vec::new(), coverage, ..v }
 }
 
 /// `v` with only what the compositor reads (the packed albedo, the spans and solid runs):
 /// the f32 albedo, normals and depth dropped, 4 bytes a texel kept of 36.
 pub fn packed_only(v: View) -> View {
-    View { albedo: Vec::new(), normal: None, depth: None, ..v }
+    View { albedo: Vec::new(), normal: None, depth: None, coverage: Vec::new(), ..v }
 }
 
 /// The depth-based morph of `asset` for `b` at `level` (both views must have depth).
@@ -253,6 +273,7 @@ pub fn cross_dissolve(a: &View, b: &View, frac: f32) -> View {
         spans: Vec::new(),
         solid: Vec::new(),
         packed: Vec::new(),
+        coverage: Vec::new(),
     };
     v.compute_spans();
     v
@@ -283,12 +304,13 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     let mut out = View {
         width: w,
         height: h,
-        albedo: if p.layers { vec![[0.0; 4]; n] } else { Vec::new() },
+        albedo: if p.layers && p.albedo { vec![[0.0; 4]; n] } else { Vec::new() },
         normal: (with_normals && p.layers).then(|| vec![[0.0; 3]; n]),
         depth: p.layers.then(|| vec![0.0; n]),
         spans: Vec::new(),
         solid: Vec::new(),
         packed: vec![0; n],
+        coverage: if p.layers && !p.albedo { vec![false; n] } else { Vec::new() },
     };
     // Texels per object unit, horizontally: depths are handled in texel widths.
     let scale = w as f32 / (2.0 * radius);
@@ -298,13 +320,21 @@ pub fn warp_views(sources: &[Source], radius: f32, p: &MorphParams) -> View {
     let parts = if n >= PARALLEL_TEXELS { rayon::current_num_threads().clamp(1, blocks) } else { 1 };
     let per_part = blocks.div_ceil(parts) * BLOCK;
     let ranges: Vec<(usize, usize)> = (0..h).step_by(per_part).map(|r0| (r0, (r0 + per_part).min(h))).collect();
-    let layers = Layers { albedo: p.layers, normals: out.normal.is_some(), depth: out.depth.is_some() };
+    let layers = Layers {
+        albedo: !out.albedo.is_empty(),
+        coverage: !out.coverage.is_empty(),
+        normals: out.normal.is_some(),
+        depth: out.depth.is_some(),
+    };
     let mut targets: Vec<Columns> = ranges.iter().map(|&(r0, r1)| Columns::new(r0, r1, w)).collect();
     for col in out.packed.chunks_mut(h) {
         split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.packed));
     }
     for col in out.albedo.chunks_mut(h) {
         split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.albedo));
+    }
+    for col in out.coverage.chunks_mut(h) {
+        split_column(col, &ranges, targets.iter_mut().map(|t| &mut t.coverage));
     }
     if let Some(normal) = &mut out.normal {
         for col in normal.chunks_mut(h) {
@@ -353,6 +383,7 @@ struct Columns<'a> {
     packed: Vec<&'a mut [u32]>,
     spans: Vec<Option<Span>>,
     albedo: Vec<&'a mut [[f32; 4]]>,
+    coverage: Vec<&'a mut [bool]>,
     normal: Vec<&'a mut [[f32; 3]]>,
     depth: Vec<&'a mut [f32]>,
 }
@@ -365,6 +396,7 @@ impl<'a> Columns<'a> {
             packed: Vec::with_capacity(w),
             spans: vec![None; w],
             albedo: Vec::new(),
+            coverage: Vec::new(),
             normal: Vec::new(),
             depth: Vec::new(),
         }
@@ -375,6 +407,8 @@ impl<'a> Columns<'a> {
 #[derive(Clone, Copy)]
 struct Layers {
     albedo: bool,
+    /// The coverage flags, where the albedo is not kept.
+    coverage: bool,
     normals: bool,
     depth: bool,
 }
@@ -452,6 +486,7 @@ struct OutBlock {
     packer: Packer,
     packed: Vec<u32>,
     albedo: Option<Vec<[f32; 4]>>,
+    coverage: Option<Vec<bool>>,
     normal: Option<Vec<[f32; 3]>>,
     depth: Option<Vec<f32>>,
     /// Per column, the rows of the block written (bit k for row k): covered, so in the span.
@@ -469,6 +504,7 @@ impl OutBlock {
             packer: Packer::new(),
             packed: vec![0; stride * BLOCK],
             albedo: layers.albedo.then(|| vec![[0.0; 4]; stride * BLOCK]),
+            coverage: layers.coverage.then(|| vec![false; stride * BLOCK]),
             rows: vec![0; w],
             normal: layers.normals.then(|| vec![[0.0; 3]; stride * BLOCK]),
             depth: layers.depth.then(|| vec![0.0; stride * BLOCK]),
@@ -496,6 +532,14 @@ impl OutBlock {
                     *f = straight(a, p);
                     *o = packer.pack(*f);
                     *seen |= 1 << k;
+                }
+            }
+        } else if let Some(coverage) = &mut self.coverage {
+            for ((((o, seen), &a), p), f) in texels.zip(&mut coverage[out.clone()]) {
+                if a > 0.0 {
+                    *o = packer.pack(straight(a, p));
+                    *seen |= 1 << k;
+                    *f = true;
                 }
             }
         } else {
@@ -543,6 +587,9 @@ impl OutBlock {
             if let Some(src) = &self.albedo {
                 transpose(src, &mut out.albedo[c][r0..r0 + rows], w, c);
             }
+            if let Some(src) = &self.coverage {
+                transpose(src, &mut out.coverage[c][r0..r0 + rows], w, c);
+            }
             if let Some(src) = &self.normal {
                 transpose(src, &mut out.normal[c][r0..r0 + rows], w, c);
             }
@@ -555,6 +602,9 @@ impl OutBlock {
             self.packed[k * w + lo..k * w + hi].fill(0);
             if let Some(a) = &mut self.albedo {
                 a[k * w + lo..k * w + hi].fill([0.0; 4]);
+            }
+            if let Some(f) = &mut self.coverage {
+                f[k * w + lo..k * w + hi].fill(false);
             }
             if let Some(n) = &mut self.normal {
                 n[k * w + lo..k * w + hi].fill([0.0; 3]);
@@ -1332,10 +1382,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_morph_without_layers_has_the_same_albedo() {
-        // A 40 × 70 blob with a tilted normal field and a depth bump, warped by two views
-        // (rows in more than one block): leaving the layers out changes nothing else.
+    /// A 40 × 70 blob with a tilted normal field and a depth bump; with `faint`, a ring of
+    /// texels round it covered by alpha 0.001 (which packs to an alpha byte of 0).
+    fn blob(faint: bool) -> View {
         let (w, h) = (40, 70);
         let mut albedo = vec![[0.0; 4]; w * h];
         let mut normal = vec![[0.0, 0.0, 1.0]; w * h];
@@ -1343,15 +1392,29 @@ mod tests {
         for r in 0..h {
             for c in 0..w {
                 let (x, y) = (c as f32 - 19.5, r as f32 - 34.5);
-                if x * x / 300.0 + y * y / 1000.0 < 1.0 {
-                    let i = r * w + c;
-                    albedo[i] = [0.2 + c as f32 / 80.0, 0.5, 0.9 - r as f32 / 140.0, 1.0];
-                    normal[i] = [x / 40.0, 0.0, (1.0 - x * x / 1600.0).sqrt()];
-                    depth[i] = 3.0 - x * x / 200.0;
-                }
+                let e = x * x / 300.0 + y * y / 1000.0;
+                let alpha = if e < 1.0 {
+                    1.0
+                } else if faint && e < 1.2 {
+                    0.001
+                } else {
+                    continue;
+                };
+                let i = r * w + c;
+                albedo[i] = [0.2 + c as f32 / 80.0, 0.5, 0.9 - r as f32 / 140.0, alpha];
+                normal[i] = [x / 40.0, 0.0, (1.0 - x * x / 1600.0).max(0.0).sqrt()];
+                depth[i] = 3.0 - x * x / 200.0;
             }
         }
-        let v = View::from_rows(w, h, &albedo, Some(&normal), Some(&depth));
+        View::from_rows(w, h, &albedo, Some(&normal), Some(&depth))
+    }
+
+    #[test]
+    fn a_morph_without_layers_has_the_same_albedo() {
+        // The blob warped by two views (rows in more than one block): leaving the layers out
+        // changes nothing else.
+        let v = blob(false);
+        let (w, h) = (v.width, v.height);
         let src = [
             Source { view: &v, yaw: 0.0, delta: 0.2, weight: 0.6 },
             Source { view: &v, yaw: 0.5, delta: -0.3, weight: 0.4 },
@@ -1373,6 +1436,35 @@ mod tests {
         assert!(kept.albedo.is_empty() && kept.normal.is_none() && kept.depth.is_none());
         assert!(kept.packed == full.packed && kept.spans == full.spans && kept.solid == full.solid);
         assert!(full.heap_bytes() >= 36 * w * h && kept.heap_bytes() < 5 * w * h, "{}", full.heap_bytes());
+    }
+
+    #[test]
+    fn a_morph_without_its_albedo_keeps_the_coverage_and_every_other_layer() {
+        // The faint-ringed blob warped by two views: without the f32 albedo, the flags are its
+        // alpha's test to the texel, also where the packed alpha is 0; the rest is unchanged.
+        let v = blob(true);
+        let (w, h) = (v.width, v.height);
+        let src = [
+            Source { view: &v, yaw: 0.0, delta: 0.2, weight: 0.6 },
+            Source { view: &v, yaw: 0.5, delta: -0.3, weight: 0.4 },
+        ];
+        let full = warp_views(&src, 20.0, &MorphParams::default());
+        let lean = warp_views(&src, 20.0, &MorphParams { albedo: false, ..MorphParams::default() });
+        assert!(lean.albedo.is_empty() && full.coverage.is_empty());
+        let want: Vec<bool> = full.albedo.iter().map(|a| a[3] > 0.0).collect();
+        assert_eq!(lean.coverage, want);
+        assert!((0..w * h).all(|i| lean.is_covered(i) == full.is_covered(i)));
+        let faint = (0..w * h).filter(|&i| want[i] && full.packed[i] >> 24 == 0).count();
+        assert!(faint > 10, "covered texels of packed alpha 0: {faint}");
+        assert!(lean.packed == full.packed && lean.spans == full.spans && lean.solid == full.solid);
+        assert!(lean.normal == full.normal && lean.depth == full.depth);
+        assert!(lean.heap_bytes() < 22 * w * h, "{}", lean.heap_bytes());
+        // A cross-dissolve (views without depth) loses its albedo the same way.
+        let dissolved = cross_dissolve(&v, &v, 0.5);
+        let flags: Vec<bool> = dissolved.albedo.iter().map(|a| a[3] > 0.0).collect();
+        let lean = without_albedo(dissolved.clone());
+        assert!(lean.albedo.is_empty() && lean.coverage == flags && lean.packed == dissolved.packed);
+        assert_eq!(without_albedo(lean.clone()).coverage, flags);
     }
 
     #[test]

@@ -162,6 +162,7 @@ mod tests {
             spans: vec![],
             solid: vec![],
             packed: vec![],
+            coverage: vec![],
         };
         v.compute_spans();
         v

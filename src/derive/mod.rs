@@ -126,6 +126,7 @@ pub fn derive(asset: &SpriteAsset, kind: DeriveKind) -> SpriteAsset {
                 spans: v.spans.clone(),
                 solid: v.solid.clone(),
                 packed: v.packed.clone(),
+                coverage: v.coverage.clone(),
             })
         })
         .collect();

@@ -406,7 +406,7 @@ impl NormalMapShader<'_> {
         // A covered neighbour's normal, in the world.
         let at = |c: usize, r: usize| {
             let i = v.idx(c, r);
-            (v.albedo[i][3] > 0.0).then(|| rotate_yaw(Vec3::from_array(self.normals[i]), sin, cos))
+            v.is_covered(i).then(|| rotate_yaw(Vec3::from_array(self.normals[i]), sin, cos))
         };
         // The central difference, or a one-sided one beside an uncovered neighbour.
         let diff = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
@@ -692,6 +692,62 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_view_kept_without_its_albedo_shades_the_same_bits() {
+        // A 3×70 view whose texels spread (short normals) beside uncovered texels and faint
+        // ones (alpha 0.001, an alpha byte of 0 when packed): a spread reads which of its
+        // neighbours are covered, and the coverage flags of a morph kept without its f32
+        // albedo (`morph::without_albedo`) must give it the albedo's answer.
+        let (w, h) = (3usize, 70usize);
+        let (mut albedo, mut normals, mut depths) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..w * h {
+            let a = i as f32 * 0.37;
+            let len = if i % 3 == 0 { 0.5 } else { 1.0 };
+            let alpha = [1.0, 0.0, 1.0, 0.001, 1.0, 0.0, 0.7][i % 7];
+            albedo.push([0.3, 0.6, 0.2, alpha]);
+            normals.push(if alpha > 0.0 { [a.cos() * len, 0.2 * len, a.sin() * len] } else { [0.0; 3] });
+            depths.push(0.1 * (0.7 * a).sin());
+        }
+        let v = View::from_rows(w, h, &albedo, Some(&normals), Some(&depths));
+        let lean = crate::morph::without_albedo(v.clone());
+        // Flags that call every texel covered: the test must tell them apart.
+        let wrong = View { coverage: vec![true; w * h], ..lean.clone() };
+        let lights = [ShadeLight {
+            position: Vec3::new(3.0, 2.0, 1.0),
+            intensity: 0.9,
+            color: Vec3::ONE,
+            inverse_square: false,
+        }];
+        let shade = |view: &View, c: usize| {
+            let sh = NormalMapShader {
+                view,
+                normals: view.normal.as_deref().unwrap(),
+                depths: view.depth.as_deref().unwrap(),
+                facing: Facing::from_yaw(0.3),
+                yaw: 0.8,
+                radius: 1.0,
+                height: 2.0,
+                scale: 1.0,
+                lights: &lights,
+                ambient: 0.1,
+                cull_lights: true,
+                avx2: false,
+            };
+            let mut col = NormalMapColumn::default();
+            sh.column(c, &mut col);
+            let rows: Vec<u32> = (0..h as u32).filter(|&r| v.is_covered(v.idx(c, r as usize))).collect();
+            let texels: Vec<[f32; 4]> = rows.iter().map(|&r| v.albedo[v.idx(c, r as usize)]).collect();
+            let out = super::super::pixels_of(&sh, &col, &rows, &texels);
+            out.into_iter().flatten().map(f32::to_bits).collect::<Vec<u32>>()
+        };
+        let mut told_apart = false;
+        for c in 0..w {
+            assert_eq!(shade(&v, c), shade(&lean, c), "column {c}");
+            told_apart |= shade(&v, c) != shade(&wrong, c);
+        }
+        assert!(told_apart, "the shading does not depend on the neighbours' coverage here");
     }
 
     /// `add_light` gives, lane by lane, `pixel`'s term (n · `vector_at`(p), clamped) to the

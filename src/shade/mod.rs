@@ -174,6 +174,13 @@ impl Mode {
         matches!(self, Mode::NormalMap | Mode::Silhouette | Mode::Hull | Mode::HullShadow)
     }
 
+    /// Whether the mode shades the whole view up front from its f32 albedo (`hull-shadow`,
+    /// `derive::prepare_view`); the others read the albedo only packed, as the compositor
+    /// gathers it, so that a morph made for them need not keep the f32 layer.
+    pub fn preshades(self) -> bool {
+        self == Mode::HullShadow
+    }
+
     /// One line on what the mode does.
     pub fn description(self) -> &'static str {
         match self {
