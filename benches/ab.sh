@@ -9,8 +9,9 @@
 # Example: cp target/release/spritewalk /tmp/old; (change, cargo build --release);
 #          benches/ab.sh /tmp/old target/release/spritewalk 5 assets/scenes/forest.toml --no-morph
 #
-# Prints, for each build, the frame and every stage (the medians each run prints) as
-# "median/minimum" over the rounds, then the ratio of the frame medians, new over old.
+# Prints, for each build, the frame, its p95 and every stage (the medians each run prints) as
+# "median/minimum" over the rounds, then the ratios of the frame medians and of the p95s,
+# new over old.
 set -euo pipefail
 [ $# -ge 4 ] || { sed -n '2,13p' "$0"; exit 2; }
 old=$1 new=$2 rounds=$3 scene=$4
@@ -23,7 +24,7 @@ for i in $(seq "$rounds"); do
     json=$(RAYON_NUM_THREADS=$threads "$bin" timedemo "$scene" --frames "$frames" --json "$@" 2>/dev/null)
     # "old frame 12.3 setup 0.1 views 0.0 strips 12.1 clear 0.2 sprites 6.5 ..."
     stages=$(sed -E 's/.*"stages_ms": \{([^}]*)\}.*/\1/; s/[",:]//g' <<< "$json")
-    echo "$build frame $(sed -E 's/.*"median_ms": ([0-9.]+).*/\1/' <<< "$json") $stages"
+    echo "$build frame $(sed -E 's/.*"median_ms": ([0-9.]+).*/\1/' <<< "$json") p95 $(sed -E 's/.*"p95_ms": ([0-9.]+).*/\1/' <<< "$json") $stages"
   done
   echo "round $i of $rounds done" >&2
 done | awk '
@@ -42,4 +43,5 @@ done | awk '
       print line
     }
     printf "frame median, new/old: %.3f\n", med("new" SUBSEP "frame") / med("old" SUBSEP "frame")
+    printf "p95 frame (median over the rounds), new/old: %.3f\n", med("new" SUBSEP "p95") / med("old" SUBSEP "p95")
   }'
