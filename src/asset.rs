@@ -187,6 +187,24 @@ impl View {
         v
     }
 
+    /// A view of albedo alone, already in the view's layout (column-major, bottom row
+    /// first), with its spans, solid runs and packed albedo.
+    pub fn from_columns(width: usize, height: usize, albedo: Vec<[f32; 4]>) -> View {
+        let mut v = View {
+            width,
+            height,
+            albedo,
+            normal: None,
+            depth: None,
+            spans: Vec::new(),
+            solid: Vec::new(),
+            packed: Vec::new(),
+            coverage: Vec::new(),
+        };
+        v.compute_spans();
+        v
+    }
+
     /// The next mip level: half the size (rounded up), 2×2 box filter weighted by coverage.
     pub fn downsample(&self) -> View {
         let (w, h) = (self.width.div_ceil(2), self.height.div_ceil(2));

@@ -1409,16 +1409,18 @@ mod tests {
         View::from_rows(w, h, &albedo, Some(&normal), Some(&depth))
     }
 
+    /// `v` seen from two yaws, the in-between view 0.2 from the first.
+    fn two_sources(v: &View) -> [Source<'_>; 2] {
+        [Source { view: v, yaw: 0.0, delta: 0.2, weight: 0.6 }, Source { view: v, yaw: 0.5, delta: -0.3, weight: 0.4 }]
+    }
+
     #[test]
     fn a_morph_without_layers_has_the_same_albedo() {
         // The blob warped by two views (rows in more than one block): leaving the layers out
         // changes nothing else.
         let v = blob(false);
         let (w, h) = (v.width, v.height);
-        let src = [
-            Source { view: &v, yaw: 0.0, delta: 0.2, weight: 0.6 },
-            Source { view: &v, yaw: 0.5, delta: -0.3, weight: 0.4 },
-        ];
+        let src = two_sources(&v);
         let full = warp_views(&src, 20.0, &MorphParams::default());
         let bare = warp_views(&src, 20.0, &MorphParams { layers: false, ..MorphParams::default() });
         assert!(full.normal.is_some() && full.depth.is_some());
@@ -1444,10 +1446,7 @@ mod tests {
         // alpha's test to the texel, also where the packed alpha is 0; the rest is unchanged.
         let v = blob(true);
         let (w, h) = (v.width, v.height);
-        let src = [
-            Source { view: &v, yaw: 0.0, delta: 0.2, weight: 0.6 },
-            Source { view: &v, yaw: 0.5, delta: -0.3, weight: 0.4 },
-        ];
+        let src = two_sources(&v);
         let full = warp_views(&src, 20.0, &MorphParams::default());
         let lean = warp_views(&src, 20.0, &MorphParams { albedo: false, ..MorphParams::default() });
         assert!(lean.albedo.is_empty() && full.coverage.is_empty());

@@ -153,19 +153,7 @@ mod tests {
                 [0.5, 0.5, 0.5, if (a..=b).contains(&r) { 1.0 } else { 0.5 }]
             })
             .collect();
-        let mut v = View {
-            width: w,
-            height: h,
-            albedo,
-            normal: None,
-            depth: None,
-            spans: vec![],
-            solid: vec![],
-            packed: vec![],
-            coverage: vec![],
-        };
-        v.compute_spans();
-        v
+        View::from_columns(w, h, albedo)
     }
 
     proptest! {

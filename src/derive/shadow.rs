@@ -301,19 +301,7 @@ pub fn preshade(asset: &SpriteAsset, view: &View, pose: &Pose, lights: &[ShadeLi
             albedo[i] = [a[0] * e.x, a[1] * e.y, a[2] * e.z, a[3]];
         }
     }
-    let mut out = View {
-        width: w,
-        height: h,
-        albedo,
-        normal: None,
-        depth: None,
-        spans: vec![],
-        solid: vec![],
-        packed: vec![],
-        coverage: vec![],
-    };
-    out.compute_spans();
-    out
+    View::from_columns(w, h, albedo)
 }
 
 #[cfg(test)]

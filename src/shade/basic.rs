@@ -605,6 +605,25 @@ mod tests {
         assert_eq!(mk(Vec3::new(-10.0, 0.5, 0.0))[0], 0.0);
     }
 
+    /// The normal-map shader of `view` (with normals and depth) that the run tests use: the
+    /// portable run, lights culled.
+    fn test_shader<'a>(view: &'a View, lights: &'a [ShadeLight], facing: Facing) -> NormalMapShader<'a> {
+        NormalMapShader {
+            view,
+            normals: view.normal.as_deref().unwrap(),
+            depths: view.depth.as_deref().unwrap(),
+            facing,
+            yaw: 0.8,
+            radius: 1.0,
+            height: 2.0,
+            scale: 1.0,
+            lights,
+            ambient: 0.1,
+            cull_lights: true,
+            avx2: false,
+        }
+    }
+
     #[test]
     fn normalmap_run_equals_pixel_by_pixel() {
         // A 3×70 view (more than one chunk of the run): unit normals, short ones (spread),
@@ -644,20 +663,7 @@ mod tests {
             light(Vec3::new(-1e30, 1e30, 0.0), true),
             light(Vec3::new(0.0, 1e6, 0.0), false),
         ];
-        let sh = NormalMapShader {
-            view: &v,
-            normals: v.normal.as_deref().unwrap(),
-            depths: v.depth.as_deref().unwrap(),
-            facing,
-            yaw: 0.8,
-            radius: 1.0,
-            height: 2.0,
-            scale: 1.0,
-            lights: &lights,
-            ambient: 0.1,
-            cull_lights: true,
-            avx2: false,
-        };
+        let sh = test_shader(&v, &lights, facing);
         // The portable run and, where the CPU has AVX2, its clone.
         for avx2 in [false, crate::simd::avx2_available()] {
             let sh = NormalMapShader { avx2, ..sh };
@@ -721,20 +727,7 @@ mod tests {
             inverse_square: false,
         }];
         let shade = |view: &View, c: usize| {
-            let sh = NormalMapShader {
-                view,
-                normals: view.normal.as_deref().unwrap(),
-                depths: view.depth.as_deref().unwrap(),
-                facing: Facing::from_yaw(0.3),
-                yaw: 0.8,
-                radius: 1.0,
-                height: 2.0,
-                scale: 1.0,
-                lights: &lights,
-                ambient: 0.1,
-                cull_lights: true,
-                avx2: false,
-            };
+            let sh = test_shader(view, &lights, Facing::from_yaw(0.3));
             let mut col = NormalMapColumn::default();
             sh.column(c, &mut col);
             let rows: Vec<u32> = (0..h as u32).filter(|&r| v.is_covered(v.idx(c, r as usize))).collect();
