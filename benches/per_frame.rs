@@ -13,6 +13,9 @@ fn main() {
     // `cargo bench` passes `--bench`; a plain `cargo bench` (or another bench's filter) names
     // no scene file, and then nothing is run.
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    // Where a pixmap starts depends on what the heap holds: one made first, and the frame's.
+    let line = |pm: &tiny_skia::Pixmap| pm.data().as_ptr() as usize % 64;
+    let first = tiny_skia::Pixmap::new(1280, 720).expect("non-zero size");
     let Some(file) = args.first().map(std::path::PathBuf::from).filter(|p| p.is_file()) else {
         eprintln!("per_frame: usage: per_frame SCENE [FRAMES [nomorph]]");
         return;
@@ -25,7 +28,12 @@ fn main() {
     let mut r = Renderer::new(&scene);
     r.options = RenderOptions { morph: args.get(2).is_none_or(|s| s != "nomorph"), ..RenderOptions::default() };
     let mut pm = tiny_skia::Pixmap::new(1280, 720).expect("non-zero size");
-    println!("pixmap data starts {} bytes past a 64-byte line", pm.data().as_ptr() as usize % 64);
+    println!(
+        "pixmap data starts {} bytes past a 64-byte line ({} for one made before the scene was loaded)",
+        line(&pm),
+        line(&first)
+    );
+    drop(first);
     r.render_into(&scene, &camera_at(&scene, Path::Sway, 0), &mut pm);
     let ms = |ns: u64| ns as f64 / 1e6;
     println!("frame     ms  views  strips  morphs kept (MiB)");
