@@ -272,6 +272,7 @@ pub fn pixels_to_u8(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
 /// took twelve shuffles for eight pixels; the last, partial eight by `pixels_to_u8`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
+#[inline]
 pub(crate) fn pixels_to_u8_avx2(src: &[[f32; 4]], dst: &mut [[u8; 4]]) {
     use std::arch::x86_64::*;
     let n = src.len().min(dst.len());

@@ -3,8 +3,9 @@
 //! scene + camera → cull (`cull`) → in depth-ordered batches: hidden sprites skipped and view
 //! selection and morph (`morph`) for the rest, their solid runs recorded (`occlusion`) →
 //! shading set-up (`shade`, maps cached per sprite) → strip by strip: sprites composited front
-//! to back (`raster`), background under them (`background`), packed into bytes, then copied
-//! into the tiny-skia pixmap by bands of rows. Strips are owned by one task each and sprites
+//! to back (`raster`), background under them (`background`), packed into the strip's own
+//! columns of the tiny-skia pixmap (its strips cut at the pixmap's 64-byte lines, so that no
+//! two tasks write to one line). Strips are owned by one task each and sprites
 //! are ordered by (depth, id), so any thread count gives the same bytes; no float is reduced
 //! across threads.
 
@@ -125,8 +126,8 @@ pub struct StageTimes {
     pub views: u64,
     /// The strip pass as a whole (wall).
     pub strips: u64,
-    /// Clearing the strips' buffers, drawing their sprites, the background, the packing into
-    /// bytes and their copy into the pixmap (CPU, summed over strips and the copy's bands).
+    /// Clearing the strips' buffers, drawing their sprites, the background, and the packing
+    /// into the pixmap's bytes (CPU, summed over strips).
     pub clear: u64,
     pub sprites: u64,
     pub background: u64,
@@ -335,8 +336,7 @@ impl Renderer {
     /// record) are dropped, the others' views are chosen or morphed in parallel, and their
     /// solid runs go into the record. Then the frame, strip by strip, each strip owned by one
     /// task with a buffer of its own: its sprites front to back, the background under them,
-    /// the packing into bytes — all while the strip is in the cache — and last the copy of
-    /// every strip's bytes into the pixmap.
+    /// and the packing into its columns of the pixmap — all while the strip is in the cache.
     pub fn render_into(&mut self, scene: &Scene, camera: &Camera, out: &mut Pixmap) {
         let proj = camera.projection(out.width(), out.height());
         let (w, h) = (proj.width as usize, proj.height as usize);
@@ -391,8 +391,9 @@ impl Renderer {
     }
 
     /// The second pass of `render_into`: the frame strip by strip, each strip owned by one
-    /// task, drawn in a buffer of the task's own and packed into `out`. Returns the strip
-    /// stages' times, summed over the strips.
+    /// task, drawn in a buffer of the task's own and packed into its columns of `out` (the
+    /// strips cut at `out`'s lines: `StripGrid`). Returns the strip stages' times, summed over
+    /// the strips.
     fn draw_strips(
         &self,
         scene: &Scene,
@@ -400,24 +401,31 @@ impl Renderer {
         kept: &[&Visible],
         chosen: &[Chosen],
         out: &mut Pixmap,
-        StripsKept { packed, strip_ns, buckets }: &mut StripsKept,
+        StripsKept { strip_ns, buckets, forced_shift }: &mut StripsKept,
     ) -> StageTimes {
-        let w = proj.width as usize;
+        let (w, h) = (proj.width as usize, proj.height as usize);
+        let grid = forced_shift.map_or_else(|| StripGrid::new(w, out.data()), |shift| StripGrid { w, shift });
         let opts = self.options;
         let views = prepare_views(scene, kept, chosen);
         let (draws, shaders) = self.plan(scene, kept, &views);
-        strip_buckets(&draws, w, buckets);
+        strip_buckets(&draws, &grid, buckets);
         let bg = Background::new(proj, scene.panorama.as_deref(), scene.ground.as_deref(), scene.ground_color);
         let pass = StripPass { proj, draws: &draws, shaders: &shaders, bg: &bg };
         let avx2 = opts.avx2 && crate::simd::avx2_available();
         let n = buckets.len();
-        packed.resize_with(n, Vec::new);
         strip_ns.resize(n, 0);
         // The strips the costliest first, by their time in the last frame (ties by index),
         // so that the last strips the tasks take are cheap ones and the tasks end together.
         // Which task draws a strip changes none of its bytes.
-        let mut jobs: Vec<(usize, Vec<[u8; 4]>, Vec<usize>)> = (packed.iter_mut().zip(buckets.iter_mut()).enumerate())
-            .map(|(s, (p, b))| (s, std::mem::take(p), std::mem::take(b)))
+        let frame = FrameRows::new(out.data_mut(), w, h);
+        let mut jobs: Vec<(usize, StripColumns, Vec<usize>)> = (0..n)
+            .zip(buckets.iter_mut())
+            .map(|(s, b)| {
+                let (x0, x1) = grid.range(s);
+                // Safety: the grid's strips are disjoint (`StripGrid::range`) and each is made
+                // once here, then owned by its one job.
+                (s, unsafe { frame.columns(x0, x1 - x0) }, std::mem::take(b))
+            })
             .collect();
         jobs.sort_by_key(|&(s, ..)| (std::cmp::Reverse(strip_ns[s]), s));
         // A buffer and drawers for each thread, reused by its strips (the drawers' scratch,
@@ -426,23 +434,15 @@ impl Renderer {
         let times: Vec<[u64; 4]> = run_in_order(
             jobs.iter_mut().collect(),
             || (StripBuffer::default(), Drawers::new(&opts)),
-            |(buf, drawers), (s, bytes, order)| pass.run(avx2, (*s * STRIP) as u32, order, (buf, drawers), bytes),
+            |(buf, drawers), (_, out, order)| pass.run(avx2, order, (buf, drawers), out),
         );
         let queue = queue.elapsed().as_nanos() as u64 * rayon::current_num_threads().min(n) as u64;
-        for ((s, bytes, order), t) in jobs.into_iter().zip(&times) {
-            (packed[s], strip_ns[s], buckets[s]) = (bytes, t.iter().sum(), order);
+        for ((s, _, order), t) in jobs.into_iter().zip(&times) {
+            (strip_ns[s], buckets[s]) = (t.iter().sum(), order);
         }
         let idle = queue.saturating_sub(strip_ns.iter().sum());
-        let copy = copy_strips(packed, out.data_mut(), w);
         let sum = |k: usize| times.iter().map(|t| t[k]).sum();
-        StageTimes {
-            clear: sum(0),
-            sprites: sum(1),
-            background: sum(2),
-            pack: sum(3) + copy,
-            idle,
-            ..StageTimes::default()
-        }
+        StageTimes { clear: sum(0), sprites: sum(1), background: sum(2), pack: sum(3), idle, ..StageTimes::default() }
     }
 
     /// The reference compositor: the same sprites, shaded and resampled by the same code, but
@@ -710,14 +710,15 @@ fn mark_batch(cov: &mut Coverage, proj: &Projection, batch: &[&Visible], views: 
 
 /// Per strip of a `w`-column frame, into `buckets` (last frame's, refilled: their memory is
 /// kept), the sprites (indices into `draws`, front to back) whose columns meet it.
-fn strip_buckets(draws: &[DrawSprite], w: usize, buckets: &mut Vec<Vec<usize>>) {
-    buckets.resize_with(w.div_ceil(STRIP), Vec::new);
+fn strip_buckets(draws: &[DrawSprite], grid: &StripGrid, buckets: &mut Vec<Vec<usize>>) {
+    let w = grid.w;
+    buckets.resize_with(grid.count(), Vec::new);
     buckets.iter_mut().for_each(Vec::clear);
     for (i, d) in draws.iter().enumerate() {
         let (a, b) = d.billboard.cols;
         let b = (b as usize).min(w);
         if (a as usize) < b {
-            for bucket in &mut buckets[a as usize / STRIP..b.div_ceil(STRIP)] {
+            for bucket in &mut buckets[grid.of(a as usize)..grid.of(b - 1) + 1] {
                 bucket.push(i);
             }
         }
@@ -870,13 +871,14 @@ impl StripBuffer {
 /// sprites, and its cost.
 #[derive(Default)]
 struct StripsKept {
-    /// Finished bytes (row-major, the strip's own width).
-    packed: Vec<Vec<[u8; 4]>>,
     /// CPU time in the last frame, in nanoseconds: the strips go to the threads the costliest
     /// first.
     strip_ns: Vec<u64>,
     /// The last frame's sprites (`strip_buckets`), refilled each frame.
     buckets: Vec<Vec<usize>>,
+    /// The strip grid's shift, when a test sets it, instead of the one the pixmap's address
+    /// picks (`StripGrid::new`).
+    forced_shift: Option<usize>,
 }
 
 /// What every strip's pass shares: the frame's sprites, their shaders and the background.
@@ -888,21 +890,20 @@ struct StripPass<'a> {
 }
 
 impl StripPass<'_> {
-    /// The whole pass of the strip from column `x0` (its sprites `order`, front to back):
-    /// cleared, drawn, filled with the background and packed into its bytes `out` (row-major,
-    /// which `copy_strips` then copies into the pixmap), each in its AVX2 clone when `avx2`;
-    /// returns the nanoseconds of each stage.
+    /// The whole pass of the strip whose columns of the frame are `out` (its sprites `order`,
+    /// front to back): cleared, drawn, filled with the background and packed into `out`, each
+    /// in its AVX2 clone when `avx2`; returns the nanoseconds of each stage.
     fn run(
         &self,
         avx2: bool,
-        x0: u32,
         order: &[usize],
         (buf, drawers): (&mut StripBuffer, &mut Drawers),
-        out: &mut Vec<[u8; 4]>,
+        out: &mut StripColumns,
     ) -> [u64; 4] {
-        let (w, h) = (self.proj.width as usize, self.proj.height as usize);
+        let h = self.proj.height as usize;
         let t0 = Instant::now();
-        reset_dispatched(avx2, buf, STRIP.min(w - x0 as usize), h);
+        reset_dispatched(avx2, buf, out.n, h);
+        let x0 = out.x0 as u32;
         let t1 = Instant::now();
         draw_strip_dispatched(avx2, self.proj, self.draws, self.shaders, order, x0, (buf, drawers));
         let t2 = Instant::now();
@@ -945,7 +946,7 @@ crate::avx2_dispatch! {
 
 crate::avx2_dispatch! {
     /// `pack_strip`, in the AVX2 clone when asked.
-    fn pack_strip_dispatched(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>, avx2: bool) = pack_strip;
+    fn pack_strip_dispatched(strip: &[[f32; 4]], out: &mut StripColumns, avx2: bool) = pack_strip;
 }
 
 /// Draws the sprites `order` (indices into `draws`, front to back) into the strip starting
@@ -1060,40 +1061,6 @@ fn drawer<C: Default>(opts: &RenderOptions) -> ColumnDrawer<C> {
     d
 }
 
-/// Rows of the pixmap that one task of `copy_strips` copies.
-const COPY_ROWS: usize = 16;
-
-/// Copies every strip's bytes (`packed`, row-major at the strip's width) into the pixmap's
-/// rows (`data`, `w` pixels wide), in parallel over bands of rows; returns the CPU time, in
-/// nanoseconds. Each row is written whole, once.
-fn copy_strips(packed: &[Vec<[u8; 4]>], data: &mut [u8], w: usize) -> u64 {
-    let row_bytes = w * 4;
-    let times: Vec<u64> = data
-        .par_chunks_mut(row_bytes * COPY_ROWS)
-        .enumerate()
-        .map(|(band, rows)| {
-            let t = Instant::now();
-            for (k, row) in rows.chunks_exact_mut(row_bytes).enumerate() {
-                let y = band * COPY_ROWS + k;
-                // Whole strips as fixed-size copies (a few vector moves, where a slice copy
-                // called `memmove` for every 64 bytes), then the last, narrower one.
-                let (whole, rest) = row.as_chunks_mut::<{ STRIP * 4 }>();
-                for (seg, strip) in whole.iter_mut().zip(packed) {
-                    let src: &[u8; STRIP * 4] =
-                        strip[y * STRIP..][..STRIP].as_flattened().try_into().expect("16 pixels");
-                    *seg = *src;
-                }
-                if let Some(strip) = packed.get(whole.len()).filter(|_| !rest.is_empty()) {
-                    let n = rest.len() / 4;
-                    rest.copy_from_slice(strip[y * n..(y + 1) * n].as_flattened());
-                }
-            }
-            t.elapsed().as_nanos() as u64
-        })
-        .collect();
-    times.iter().sum()
-}
-
 /// Writes premultiplied pixels, row-major `n` wide, into `pm` from column `x0`.
 fn blit_rows(pm: &mut Pixmap, pixels: &[[f32; 4]], n: usize, x0: usize) {
     let w = pm.width() as usize;
@@ -1106,19 +1073,125 @@ fn blit_rows(pm: &mut Pixmap, pixels: &[[f32; 4]], n: usize, x0: usize) {
     }
 }
 
-/// Quantises a finished strip (premultiplied) into `out`, in its own row-major order: one
-/// flat loop, which vectorises, or with `avx2` its AVX2 form (`pixels_to_u8_avx2`: the same
-/// bytes, about 30 instructions for eight pixels where the loop's took 40).
+/// Quantises a finished strip (premultiplied, row-major at its width) into its columns of
+/// the frame, `out`, row by row: one flat loop, which vectorises, or with `avx2` its AVX2 form
+/// (`pixels_to_u8_avx2`: the same bytes, about 30 instructions for eight pixels where the
+/// loop's took 40).
 #[inline(always)]
-fn pack_strip(strip: &[[f32; 4]], out: &mut Vec<[u8; 4]>, avx2: bool) {
-    out.resize(strip.len(), [0; 4]);
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // Safety: `avx2` is the flag `pack_strip_dispatched` chose its AVX2 clone by, which
-        // asserted that the CPU has AVX2 (`StripPass::run` passes the same value to both).
-        return unsafe { crate::color::pixels_to_u8_avx2(strip, out) };
+fn pack_strip(strip: &[[f32; 4]], out: &mut StripColumns, avx2: bool) {
+    for (y, src) in strip.chunks_exact(out.n.max(1)).enumerate() {
+        let dst = out.row(y);
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // A whole strip's row as arrays, so that the inlined loop is two fixed blocks of
+            // eight (with the slices' lengths unknown, each row cost about 24 instructions
+            // more: `benches/counts.sh`).
+            let whole = <&[[f32; 4]; STRIP]>::try_from(src).ok().zip(<&mut [[u8; 4]; STRIP]>::try_from(&mut *dst).ok());
+            // Safety: `avx2` is the flag `pack_strip_dispatched` chose its AVX2 clone by, which
+            // asserted that the CPU has AVX2 (`StripPass::run` passes the same value to both).
+            match whole {
+                Some((src, dst)) => unsafe { crate::color::pixels_to_u8_avx2(src, dst) },
+                None => unsafe { crate::color::pixels_to_u8_avx2(src, dst) },
+            }
+            continue;
+        }
+        crate::color::pixels_to_u8(src, dst);
     }
-    crate::color::pixels_to_u8(strip, out);
+}
+
+/// The frame's strips: `STRIP` columns each, the grid shifted so that a strip's part of every
+/// row is one whole 64-byte line of the pixmap where it can be (the first and last strips are
+/// then narrower). Two tasks then never write to the same line (with the pixmap 16 bytes past
+/// a line, as the allocator gives it, every strip's 64 bytes a row were two lines, each shared
+/// with a neighbour). Which columns a strip holds changes none of their bytes.
+#[derive(Clone, Copy, Debug)]
+struct StripGrid {
+    /// The frame's columns.
+    w: usize,
+    /// Columns the grid starts before column 0 (0..STRIP).
+    shift: usize,
+}
+
+impl StripGrid {
+    /// The grid for a frame `w` pixels wide whose pixmap bytes are `data`.
+    fn new(w: usize, data: &[u8]) -> Self {
+        StripGrid::at_offset(w, data.as_ptr() as usize % 64)
+    }
+
+    /// The grid for a frame `w` pixels wide whose bytes start `offset` bytes past a 64-byte
+    /// line: its rows all start at that offset only when a row is whole lines; otherwise, or
+    /// when the offset is not a whole pixel, no shift.
+    fn at_offset(w: usize, offset: usize) -> Self {
+        let shift = if (w * 4).is_multiple_of(64) && offset.is_multiple_of(4) { offset / 4 } else { 0 };
+        StripGrid { w, shift }
+    }
+
+    fn count(&self) -> usize {
+        (self.w + self.shift).div_ceil(STRIP)
+    }
+
+    /// The strip holding column `x`.
+    fn of(&self, x: usize) -> usize {
+        (x + self.shift) / STRIP
+    }
+
+    /// Strip `s`'s columns.
+    fn range(&self, s: usize) -> (usize, usize) {
+        ((s * STRIP).saturating_sub(self.shift), ((s + 1) * STRIP - self.shift).min(self.w))
+    }
+}
+
+/// The pixmap's pixels, shared by the strips' tasks, each of which writes only its own
+/// columns (the borrow of the pixmap is held for as long as this lives).
+struct FrameRows<'a> {
+    ptr: *mut [u8; 4],
+    w: usize,
+    h: usize,
+    _pixmap: std::marker::PhantomData<&'a mut [u8]>,
+}
+
+// Safety: a `FrameRows` hands out pixels only through `row`, whose callers promise that no two
+// live references overlap; the pixels themselves are plain bytes.
+unsafe impl Send for FrameRows<'_> {}
+// Safety: as for `Send`.
+unsafe impl Sync for FrameRows<'_> {}
+
+impl<'a> FrameRows<'a> {
+    fn new(data: &'a mut [u8], w: usize, h: usize) -> Self {
+        assert_eq!(data.len(), w * h * 4, "a pixmap of w × h pixels");
+        FrameRows { ptr: data.as_mut_ptr().cast(), w, h, _pixmap: std::marker::PhantomData }
+    }
+
+    /// Columns `x0..x0 + n` of every row, to write.
+    ///
+    /// # Safety
+    /// While the result lives, nothing else may refer to those pixels: no two `StripColumns`
+    /// of the same frame may overlap.
+    unsafe fn columns(&self, x0: usize, n: usize) -> StripColumns<'_> {
+        assert!(x0 + n <= self.w, "columns inside the frame");
+        StripColumns { frame: self, x0, n }
+    }
+}
+
+/// One strip's columns of the frame, its own to write (`FrameRows::columns`).
+struct StripColumns<'f> {
+    frame: &'f FrameRows<'f>,
+    x0: usize,
+    n: usize,
+}
+
+impl StripColumns<'_> {
+    /// Row `y` of the columns.
+    #[inline(always)]
+    fn row(&mut self, y: usize) -> &mut [[u8; 4]] {
+        let f = self.frame;
+        assert!(y < f.h, "a row inside the frame");
+        // Safety: in bounds (`columns` asserted the columns, and `y` is asserted) of the
+        // pixmap's `w × h` pixels, borrowed mutably by `f` for its life; `columns`' caller
+        // promised that nothing else refers to these columns, and this borrows `self`
+        // mutably for as long as the row lives.
+        unsafe { std::slice::from_raw_parts_mut(f.ptr.add(y * f.w + self.x0), self.n) }
+    }
 }
 
 /// A light of `spritewalk shade`: object frame, white unless a colour is given.
@@ -1170,6 +1243,70 @@ pub fn shade_sprite(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Where the strips start changes no byte: the default scene at a width whose rows are
+    /// whole lines and at one whose rows are not, drawn with the strip grid at every shift,
+    /// against the grid its pixmap's address picks; and every pixel is drawn (the scene's
+    /// background is opaque everywhere), so that no grid drops a column.
+    #[test]
+    fn the_strip_grid_changes_no_byte() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/default.toml");
+        let scene = crate::scene::load(&path).expect("the default scene");
+        let cam = Camera::from_start(&scene.camera);
+        for (w, h) in [(320, 90), (301, 47)] {
+            let mut r = Renderer::new(&scene);
+            let base = r.render(&scene, &cam, w, h).data().to_vec();
+            assert!(base.chunks_exact(4).all(|p| p[3] == 255), "{w}×{h}: every pixel opaque");
+            for shift in 0..STRIP {
+                r.strips.forced_shift = Some(shift);
+                let frame = r.render(&scene, &cam, w, h);
+                assert!(frame.data() == &base[..], "{w}×{h}: the grid shifted by {shift} changed bytes");
+            }
+        }
+    }
+
+    #[test]
+    fn strip_grid_by_hand() {
+        // 48 columns (three lines a row), 16 bytes past a line: columns 0..12 fill the first
+        // line's last 48 bytes, then a line a strip, and the last strip the 4 columns left.
+        let g = StripGrid::at_offset(48, 16);
+        assert_eq!(g.count(), 4);
+        assert_eq!([0, 1, 2, 3].map(|s| g.range(s)), [(0, 12), (12, 28), (28, 44), (44, 48)]);
+        assert_eq!([0, 11, 12, 43, 44, 47].map(|x| g.of(x)), [0, 0, 1, 2, 3, 3]);
+        // Rows not whole lines (40 columns, 160 bytes), or an offset inside a pixel: no shift.
+        assert_eq!(StripGrid::at_offset(40, 16).shift, 0);
+        assert_eq!(StripGrid::at_offset(48, 18).shift, 0);
+        assert_eq!(StripGrid::at_offset(48, 0).shift, 0);
+    }
+
+    proptest::proptest! {
+        /// The strips hold the frame's columns in order, each once, none empty or wider than
+        /// `STRIP`, and `of` finds every column's strip.
+        #[test]
+        fn strip_grid_holds_every_column_once(w in 1usize..3000, shift in 0usize..STRIP) {
+            let g = StripGrid { w, shift };
+            let mut next = 0;
+            for s in 0..g.count() {
+                let (a, b) = g.range(s);
+                proptest::prop_assert!(a == next && a < b && b - a <= STRIP, "strip {s}: {a}..{b}");
+                proptest::prop_assert!((a..b).all(|x| g.of(x) == s));
+                next = b;
+            }
+            proptest::prop_assert_eq!(next, w);
+        }
+
+        /// Where a row is whole lines, every strip but the first starts on a line of every row
+        /// (so that no two strips write to one line).
+        #[test]
+        fn strip_grid_starts_strips_on_lines(lines in 1usize..200, pixel in 0usize..16, y in 0usize..1000) {
+            let (w, offset) = (lines * 16, pixel * 4);
+            let g = StripGrid::at_offset(w, offset);
+            for s in 1..g.count() {
+                let byte = offset + (y * w + g.range(s).0) * 4;
+                proptest::prop_assert_eq!(byte % 64, 0, "strip {} of {}", s, g.count());
+            }
+        }
+    }
 
     #[test]
     fn mip_level_picks_the_level_just_above_screen_size() {
