@@ -1084,8 +1084,8 @@ fn pack_strip(strip: &[[f32; 4]], out: &mut StripColumns, avx2: bool) {
         #[cfg(target_arch = "x86_64")]
         if avx2 {
             // A whole strip's row as arrays, so that the inlined loop is two fixed blocks of
-            // eight (with the slices' lengths unknown, each row cost about 24 instructions
-            // more: `benches/counts.sh`).
+            // eight (with the slices' lengths unknown, each row cost about 7 instructions
+            // more, 0.4 M a frame at 1280×720: `benches/counts.sh`).
             let whole = <&[[f32; 4]; STRIP]>::try_from(src).ok().zip(<&mut [[u8; 4]; STRIP]>::try_from(&mut *dst).ok());
             // Safety: `avx2` is the flag `pack_strip_dispatched` chose its AVX2 clone by, which
             // asserted that the CPU has AVX2 (`StripPass::run` passes the same value to both).
@@ -1150,8 +1150,9 @@ struct FrameRows<'a> {
     _pixmap: std::marker::PhantomData<&'a mut [u8]>,
 }
 
-// Safety: a `FrameRows` hands out pixels only through `row`, whose callers promise that no two
-// live references overlap; the pixels themselves are plain bytes.
+// Safety: a `FrameRows` hands out pixels only through `columns`, whose callers promise that no
+// two `StripColumns` overlap (each is then used by one task at a time: `row` takes it by
+// `&mut`); the pixels themselves are plain bytes.
 unsafe impl Send for FrameRows<'_> {}
 // Safety: as for `Send`.
 unsafe impl Sync for FrameRows<'_> {}
