@@ -124,18 +124,22 @@ fn golden_turned_and_walked() {
     check_golden("small-turned", &render(&s, &camera(1.0, 1.5, 25.0, 60.0), 128, 96));
 }
 
+/// At a width whose rows are not whole 64-byte lines (200: the strips at multiples of 16) and
+/// at one whose rows are (320: the strips cut at the pixmap's lines, shifted by its offset).
 #[test]
 fn identical_bytes_for_any_thread_count() {
     let s = small_scene(Mode::Cylinder);
     let cam = camera(0.3, 0.5, -10.0, 75.0);
-    let frames: Vec<Vec<u8>> = [1, 2, 3]
-        .iter()
-        .map(|&n| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
-            pool.install(|| Renderer::new(&s).render(&s, &cam, 200, 120).data().to_vec())
-        })
-        .collect();
-    assert!(frames[0] == frames[1] && frames[1] == frames[2], "frames differ between thread counts");
+    for w in [200, 320] {
+        let frames: Vec<Vec<u8>> = [1, 2, 3]
+            .iter()
+            .map(|&n| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+                pool.install(|| Renderer::new(&s).render(&s, &cam, w, 120).data().to_vec())
+            })
+            .collect();
+        assert!(frames[0] == frames[1] && frames[1] == frames[2], "{w} wide: frames differ between thread counts");
+    }
 }
 
 #[test]
