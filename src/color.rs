@@ -92,7 +92,7 @@ fn pack_with(t: &[f32; 257], cells: &[u8; CELLS + 1], p: [f32; 4]) -> u32 {
         let k = cells[(crate::num::floor_index(v * CELLS as f32, CELLS as f32) as usize).min(CELLS)] as usize;
         // The test as a number, not a branch: it goes either way about as often, and as a
         // branch the packing had twice the morph's samples that its instructions have
-        // (README, "The packing's branch"); t[256] = ∞ answers k = 255.
+        // (docs/performance-history.md, "The packing's branch"); t[256] = ∞ answers k = 255.
         k as u32 + (v - t[k] > t[k + 1] - v) as u32
     };
     let a = to_u8(p[3]) as u32;

@@ -187,7 +187,7 @@ const MORPH_CACHE_FRAMES: u64 = 90;
 /// albedo-only scenes (bench-1000, stress: 4 bytes a texel) and 421 MiB in forest, whose hull
 /// mode keeps every layer but the f32 albedo (21 bytes a texel; 720 MiB when it kept all 36);
 /// bounding forest to 512 MiB then made its median frame 1.36× slower, to 256 MiB 2.5×
-/// (README: "Morph memory").
+/// (docs/performance-history.md: "Morph memory").
 pub const DEFAULT_MORPH_CACHE_BYTES: usize = 1 << 30;
 
 /// Steps of the viewing yaw per radian for a view `width` texels wide: a step of 2/width
