@@ -81,10 +81,33 @@ pub struct WalkArgs {
     pub size: Option<(u32, u32)>,
     #[command(flatten)]
     pub skips: SkipArgs,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+}
+
+/// The morph budget of a walk (the window's and the timedemo's; a single frame has none).
+#[derive(Args, Debug, Clone)]
+pub struct BudgetArgs {
+    /// The most texels of fresh morphs a frame makes; the others wait for later frames, their
+    /// sprites shown meanwhile from the nearest kept morph or reference view, so that a walk
+    /// that turns does not stall on its morphs (about 80 ns of one core a texel).
+    #[arg(long, value_name = "TEXELS", default_value_t = crate::budget::DEFAULT_MORPH_BUDGET)]
+    pub morph_budget: usize,
+    /// Make every morph a frame needs in that frame (every frame exact, as `render` draws it;
+    /// a walk that turns then has frames many times the median).
+    #[arg(long)]
+    pub no_morph_budget: bool,
+}
+
+impl BudgetArgs {
+    /// `options` with this budget.
+    pub fn apply(&self, options: RenderOptions) -> RenderOptions {
+        RenderOptions { morph_budget: (!self.no_morph_budget).then_some(self.morph_budget), ..options }
+    }
 }
 
 /// Switches that turn off the frame's skips, to measure them.
-#[derive(Args, Debug, Clone, Default)]
+#[derive(Args, Debug, Clone)]
 pub struct SkipArgs {
     /// Shading mode (overrides the scene's): see `spritewalk modes`.
     #[arg(long, value_parser = parse_mode)]
@@ -157,6 +180,7 @@ impl SkipArgs {
             hidden_min_texels: self.hidden_min_texels,
             morph_cache: !self.no_morph_cache,
             morph_cache_bytes: self.morph_cache_mb.saturating_mul(1 << 20),
+            morph_budget: None,
             map_cache: !self.no_map_cache,
             spans: !self.no_spans,
             light_cull: !self.no_light_cull,
@@ -206,8 +230,15 @@ pub struct TimedemoArgs {
     /// Frame size WxH (default: the scene's output size).
     #[arg(long, value_parser = parse_size)]
     pub size: Option<(u32, u32)>,
+    /// Also draw each frame, untimed, morphing with every morph made (no budget), and report
+    /// how far the run's frames are from those: frames differing, RMSE and largest difference
+    /// in 8-bit steps (with --no-morph: the nearest views' error).
+    #[arg(long)]
+    pub error: bool,
     #[command(flatten)]
     pub skips: SkipArgs,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
 }
 
 #[derive(Args, Debug)]
@@ -351,17 +382,19 @@ fn printable(message: &str) -> String {
     message.lines().map(line).collect::<Vec<_>>().join("\n")
 }
 
+/// The command without a subcommand: `spritewalk walk` with its defaults (parsed, so that
+/// every default is the one `--help` shows).
+fn default_command() -> Command {
+    match Cli::parse_from(["spritewalk", "walk"]).command {
+        Some(c) => c,
+        None => unreachable!("`walk` parses to the walk command"),
+    }
+}
+
 /// Runs the command line; returns the process exit status.
 pub fn main() -> i32 {
     let cli = Cli::parse();
-    match run(cli.command.unwrap_or(Command::Walk(WalkArgs {
-        scene: DEFAULT_SCENE.into(),
-        script: None,
-        frames: None,
-        record: None,
-        size: None,
-        skips: SkipArgs::default(),
-    }))) {
+    match run(cli.command.unwrap_or_else(default_command)) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("spritewalk: error: {}", printable(&e.to_string()));
@@ -492,7 +525,7 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
     };
     let size = a.size.unwrap_or((scene.width, scene.height));
     let n = a.frames;
-    let t = crate::timedemo::run(&scene, path, n, a.skips.options(), size, |i| {
+    let t = crate::timedemo::run(&scene, path, n, a.budget.apply(a.skips.options()), size, a.error, |i| {
         if (i + 1) % 30 == 0 || i + 1 == n {
             eprint!("\rframe {}/{n}", i + 1);
         }
@@ -503,6 +536,9 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
     } else {
         println!("{}", t.to_text());
         println!("{}", t.stages_text());
+        if let Some(e) = t.error_text() {
+            println!("{e}");
+        }
     }
     Ok(())
 }
@@ -584,6 +620,16 @@ fn shade(a: ShadeArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_command_is_walk_with_its_defaults() {
+        // It was once built by hand, with the derive's zeros for the defaults clap fills in
+        // (a morph cache bound of 0 MiB, the hidden skip testing every morph).
+        let Command::Walk(w) = default_command() else { panic!("the default command is not walk") };
+        assert_eq!(w.scene, PathBuf::from(DEFAULT_SCENE));
+        let budget = Some(crate::budget::DEFAULT_MORPH_BUDGET);
+        assert_eq!(w.budget.apply(w.skips.options()), RenderOptions { morph_budget: budget, ..RenderOptions::default() });
+    }
 
     #[test]
     fn argument_parsers() {

@@ -11,6 +11,7 @@
 
 use crate::asset::View;
 use crate::background::Background;
+use crate::budget;
 use crate::camera::{Camera, Projection};
 use crate::color::pixel_to_u8;
 use crate::cull::Billboard;
@@ -57,6 +58,12 @@ pub struct RenderOptions {
     /// The most bytes of morphs the cache keeps past a frame: beyond them it forgets the
     /// longest-unused ones first, though never one the frame just used. Changes no byte.
     pub morph_cache_bytes: usize,
+    /// The most texels of fresh morphs a frame makes (`budget`): the others are deferred to
+    /// later frames, and their sprites shown meanwhile from the nearest kept morph or
+    /// reference view. `None` (the default, and always for a single frame): every morph the
+    /// frame needs. Changes the frames while morphs are deferred, so that a frame depends on
+    /// the frames before it.
+    pub morph_budget: Option<usize>,
     /// Keep each sprite's support maps between frames and re-evaluate a light's map only when
     /// that light or the support changed (else every map is rebuilt every frame). Changes no
     /// byte.
@@ -91,6 +98,7 @@ impl Default for RenderOptions {
             hidden_min_texels: DEFAULT_HIDDEN_MIN_TEXELS,
             morph_cache: true,
             morph_cache_bytes: DEFAULT_MORPH_CACHE_BYTES,
+            morph_budget: None,
             map_cache: true,
             spans: true,
             light_cull: true,
@@ -154,6 +162,10 @@ pub struct FrameStats {
     /// frame of this renderer.
     pub morph_cache_bytes: usize,
     pub morph_cache_peak_bytes: usize,
+    /// Texels of the morphs made this frame (`RenderOptions::morph_budget` bounds them), and
+    /// sprites shown from a stand-in because the budget deferred their morph.
+    pub morph_texels: usize,
+    pub stand_ins: usize,
     /// Where the frame's time went.
     pub times: StageTimes,
 }
@@ -202,13 +214,13 @@ fn yaw_steps_per_radian(width: usize) -> f64 {
 /// What fixes a morphed view: the asset, the mode (derived layers), the quantised yaw, the
 /// level. Sprites too small to morph have no key.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-struct MorphKey {
-    asset: usize,
-    mode: Mode,
+pub(crate) struct MorphKey {
+    pub(crate) asset: usize,
+    pub(crate) mode: Mode,
     /// The yaw in steps of 1/`steps` of the reference spacing.
-    yaw_step: i64,
-    steps: i64,
-    level: usize,
+    pub(crate) yaw_step: i64,
+    pub(crate) steps: i64,
+    pub(crate) level: usize,
 }
 
 impl MorphKey {
@@ -270,6 +282,9 @@ pub struct Renderer {
     /// Morphed views by key, with the frame they were last used in.
     morphs: HashMap<MorphKey, (Option<Arc<View>>, u64)>,
     frame_no: u64,
+    /// This frame's morphed texels and stand-ins so far (`RenderOptions::morph_budget`).
+    morph_texels: usize,
+    stand_ins: usize,
     states: Vec<SpriteState>,
     /// The scene's lights as of the last frame, how often they have changed, and their
     /// colours (the same for every sprite).
@@ -307,6 +322,8 @@ impl Renderer {
         Renderer {
             morphs: HashMap::new(),
             frame_no: 0,
+            morph_texels: 0,
+            stand_ins: 0,
             states: (0..scene.sprites.len()).map(|_| SpriteState::default()).collect(),
             lights_seen: Vec::new(),
             lights_version: 0,
@@ -499,6 +516,7 @@ impl Renderer {
             self.states.resize_with(scene.sprites.len(), SpriteState::default);
         }
         self.frame_no += 1;
+        (self.morph_texels, self.stand_ins) = (0, 0);
         if self.lights_seen != scene.lights {
             self.lights_seen.clone_from(&scene.lights);
             self.lights_version += 1;
@@ -517,6 +535,7 @@ impl Renderer {
         self.stats.hidden = hidden;
         self.stats.sprites = scene.sprites.len();
         self.stats.culled = self.stats.sprites - visible.len();
+        (self.stats.morph_texels, self.stats.stand_ins) = (self.morph_texels, self.stand_ins);
         let (now, keep) = (self.frame_no, if self.options.morph_cache { MORPH_CACHE_FRAMES } else { 0 });
         self.morphs.retain(|_, (_, used)| now - *used < keep);
         self.stats.morph_cache_bytes = self.bound_morph_cache();
@@ -586,14 +605,33 @@ impl Renderer {
     /// computed (in parallel, each distinct key once). The viewing yaw is quantised (to 2/width
     /// radians of the level's width) before morphing, so a key fixes the result. A morph keeps
     /// normal and depth layers only for a mode that shades with them (the key has the mode).
+    /// Under a morph budget, the morphs it defers are stood in for (`budget`).
     fn choose_views<'s>(&mut self, scene: &'s Scene, visible: &[&Visible]) -> Vec<Chosen<'s>> {
-        let (opts, params) = (self.options, self.options.morph_params());
         let keys: Vec<Option<MorphKey>> = visible.iter().map(|v| v.key).collect();
         let mut missing: Vec<MorphKey> =
             keys.iter().flatten().filter(|k| !self.morphs.contains_key(k)).copied().collect();
         missing.sort_unstable();
         missing.dedup();
-        let made: Vec<(MorphKey, Option<Arc<View>>)> = missing
+        let missing = self.within_budget(scene, visible, &keys, missing);
+        self.make_morphs(scene, missing);
+        // What stands in for a deferred morph: the kept morphs as they are after this batch's.
+        let deferred = keys.iter().flatten().any(|k| !self.morphs.contains_key(k));
+        let kept = if deferred { self.kept_yaws() } else { budget::KeptYaws::new() };
+        let mut chosen = Vec::with_capacity(visible.len());
+        for (v, key) in visible.iter().zip(&keys) {
+            chosen.push(match key {
+                Some(k) if !self.morphs.contains_key(k) => self.stand_in(scene, v, k, &kept),
+                _ => self.kept_or_reference(scene, v, key.as_ref()),
+            });
+        }
+        chosen
+    }
+
+    /// Makes the morphs of `keys` (in parallel, each once) and keeps them, `None` for a yaw
+    /// that takes a reference view as it is; counts their texels into the frame's.
+    fn make_morphs(&mut self, scene: &Scene, keys: Vec<MorphKey>) {
+        let params = self.options.morph_params();
+        let made: Vec<(MorphKey, Option<Arc<View>>)> = keys
             .into_par_iter()
             .map(|k| {
                 let asset = scene.assets[k.asset].for_mode(k.mode);
@@ -610,32 +648,88 @@ impl Renderer {
             })
             .collect();
         for (k, v) in made {
+            if v.is_some() {
+                self.morph_texels = self.morph_texels.saturating_add(morph_texels(scene, &k));
+            }
             self.morphs.insert(k, (v, self.frame_no));
         }
-        visible
-            .iter()
-            .zip(&keys)
-            .map(|(v, key)| {
-                let entry = key.and_then(|k| self.morphs.get_mut(&k));
-                match entry {
-                    Some((Some(view), used)) => {
-                        *used = self.frame_no;
-                        Chosen::Shared(view.clone())
-                    }
-                    _ => {
-                        let s = &scene.sprites[v.id];
-                        let asset = scene.assets[s.asset].for_mode(v.mode);
-                        let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
-                        let params =
-                            MorphParams { layers: v.mode.shades_normals(), albedo: v.mode.preshades(), ..params };
-                        match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
-                            Cow::Borrowed(b) => Chosen::Ref(b),
-                            Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
-                        }
-                    }
-                }
+    }
+
+    /// A sprite's view when its morph (if it has a key) is kept: the kept morph, or the
+    /// reference view (or the morph made here) that `select_with` gives.
+    fn kept_or_reference<'s>(&mut self, scene: &'s Scene, v: &Visible, key: Option<&MorphKey>) -> Chosen<'s> {
+        if let Some((Some(view), used)) = key.and_then(|k| self.morphs.get_mut(k)) {
+            *used = self.frame_no;
+            return Chosen::Shared(view.clone());
+        }
+        let (opts, params) = (self.options, self.options.morph_params());
+        let s = &scene.sprites[v.id];
+        let asset = scene.assets[s.asset].for_mode(v.mode);
+        let phi = key.map_or(v.phi, |k| k.phi(asset.view_count()));
+        let params = MorphParams { layers: v.mode.shades_normals(), albedo: v.mode.preshades(), ..params };
+        match crate::morph::select_with(asset, phi, v.level, v.screen_height, opts.morph, &params) {
+            Cow::Borrowed(b) => Chosen::Ref(b),
+            Cow::Owned(o) => Chosen::Shared(Arc::new(o)),
+        }
+    }
+
+    /// The view that stands in for sprite `v`'s deferred morph `k`: the kept morph of the
+    /// nearest yaw, or the nearest reference view (`budget::stand_in`).
+    fn stand_in<'s>(&mut self, scene: &'s Scene, v: &Visible, k: &MorphKey, kept: &budget::KeptYaws) -> Chosen<'s> {
+        self.stand_ins += 1;
+        let asset = scene.assets[k.asset].for_mode(k.mode);
+        let views = asset.view_count();
+        if let (Some(yaw_step), _) = budget::stand_in(k, views, kept) {
+            if let Some((Some(view), used)) = self.morphs.get_mut(&MorphKey { yaw_step, ..*k }) {
+                *used = self.frame_no;
+                return Chosen::Shared(view.clone());
+            }
+        }
+        let nearest = crate::morph::Between::of(k.phi(views), views).nearest();
+        Chosen::Ref(crate::morph::level_of(asset, nearest, v.level))
+    }
+
+    /// The kept morphs' yaws, for the stand-ins (`budget::kept_yaws`).
+    fn kept_yaws(&self) -> budget::KeptYaws {
+        budget::kept_yaws(self.morphs.iter().filter(|(_, e)| e.0.is_some()).map(|(k, _)| k))
+    }
+
+    /// The `missing` morphs to make in this batch: all of them without a budget, else those
+    /// `budget::within_budget` picks by how far off their stand-ins would be on screen.
+    fn within_budget(
+        &mut self,
+        scene: &Scene,
+        visible: &[&Visible],
+        keys: &[Option<MorphKey>],
+        missing: Vec<MorphKey>,
+    ) -> Vec<MorphKey> {
+        let Some(limit) = self.options.morph_budget else { return missing };
+        if missing.is_empty() {
+            return missing;
+        }
+        let (kept, params) = (self.kept_yaws(), self.options.morph_params());
+        let mut tallest: HashMap<MorphKey, f64> = HashMap::new();
+        for (v, k) in visible.iter().zip(keys) {
+            if let Some(k) = k {
+                let h = tallest.entry(*k).or_insert(0.0);
+                *h = h.max(v.screen_height);
+            }
+        }
+        let candidates = missing
+            .into_iter()
+            .map(|key| {
+                let asset = scene.assets[key.asset].for_mode(key.mode);
+                let views = asset.view_count();
+                let free = matches!(
+                    crate::morph::plan(asset, key.phi(views), key.level, f64::INFINITY, true, &params),
+                    crate::morph::Plan::Nearest(_)
+                );
+                let (_, steps_off) = budget::stand_in(&key, views, &kept);
+                let error = steps_off as f64 / key.steps as f64 * tallest.get(&key).copied().unwrap_or(0.0);
+                budget::Candidate { key, texels: if free { 0 } else { morph_texels(scene, &key) }, error }
             })
-            .collect()
+            .collect();
+        budget::within_budget(candidates, limit, self.morph_texels).0
     }
 
     /// Culls every sprite and sets up the survivors (in the scene's order: `front_to_back`).

@@ -10,7 +10,9 @@
 //! 2. [`camera`] turns the walker's position and yaw into a [`camera::Projection`].
 //! 3. [`cull`] turns each sprite into a camera-facing [`cull::Billboard`] or drops it.
 //! 4. [`occlusion`] skips the sprites that nearer ones, by their solid runs, will hide entirely.
-//! 5. [`morph`] picks (or morphs) the view for the sprite's viewing yaw.
+//! 5. [`morph`] picks (or morphs) the view for the sprite's viewing yaw; under a morph
+//!    budget (the walkthrough's), [`budget`] picks which fresh morphs a frame makes and
+//!    what stands in for the others.
 //! 6. [`shade`] relights the view: the paper's model (eq. 1–7) and the comparison modes.
 //! 7. [`raster`] composites the shaded sprites front to back into column strips.
 //! 8. [`background`] fills what the sprites left uncovered: panorama and ground.
@@ -36,6 +38,7 @@
 pub mod asset;
 pub mod background;
 pub mod bake;
+pub mod budget;
 pub mod camera;
 pub mod cli;
 pub mod color;

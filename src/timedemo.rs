@@ -5,7 +5,9 @@
 //!
 //! Input: a scene, a path (`sway`: the scene camera moved sideways by 0.25·sin(2π·i/60) m;
 //! `orbit`: a circle around the scene's centre), a frame count and render options. Output:
-//! min, median, p95 and max milliseconds per frame and fps, as text or one JSON object.
+//! min, median, p95 and max milliseconds per frame and fps, as text or one JSON object; with
+//! `--error`, also how far each frame is from the exact one (morphing, every morph made, no
+//! budget), drawn untimed by a second renderer.
 
 use crate::camera::Camera;
 use crate::frame::{FrameStats, RenderOptions, Renderer, StageTimes};
@@ -38,6 +40,47 @@ pub struct Timing {
     /// Median ms per frame of each stage (`StageTimes`; the strip stages in CPU time summed
     /// over threads): where the time goes.
     pub stages: Vec<(&'static str, f64)>,
+    /// Sprites shown from a stand-in (their morph deferred by the budget), summed over the
+    /// timed frames.
+    pub stand_ins: usize,
+    /// Texels of the morphs made in the timed frames.
+    pub morph_texels: usize,
+    /// The frames against the exact ones, if asked for.
+    pub error: Option<FrameError>,
+}
+
+/// How far a run's frames are from the exact frames of the same cameras, in 8-bit steps of
+/// the red, green and blue channels.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameError {
+    /// Frames with any channel different.
+    pub frames_differing: usize,
+    /// The root mean square difference of a frame's channels: the mean over the frames, and
+    /// the worst frame's.
+    pub rmse_mean: f64,
+    pub rmse_max: f64,
+    /// The largest difference of any channel in any frame.
+    pub max_diff: u8,
+}
+
+impl FrameError {
+    /// Adds frame `a` against the exact frame `b` (same size).
+    fn add(&mut self, a: &[u8], b: &[u8], frames: usize) {
+        let (mut sum, mut max) = (0u64, 0u8);
+        for (pa, pb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+            for c in 0..3 {
+                let d = pa[c].abs_diff(pb[c]);
+                sum += u64::from(d) * u64::from(d);
+                max = max.max(d);
+            }
+        }
+        let channels = (a.len() / 4 * 3).max(1);
+        let rmse = (sum as f64 / channels as f64).sqrt();
+        self.frames_differing += usize::from(max > 0);
+        self.rmse_mean += rmse / frames.max(1) as f64;
+        self.rmse_max = self.rmse_max.max(rmse);
+        self.max_diff = self.max_diff.max(max);
+    }
 }
 
 /// How a stage's time is read from `StageTimes`.
@@ -84,16 +127,35 @@ impl Timing {
             culled: stats.culled,
             morph_cache_mb: stats.morph_cache_peak_bytes as f64 / (1 << 20) as f64,
             stages: STAGES.iter().map(|&(name, get)| (name, stage_median(get))).collect(),
+            stand_ins: 0,
+            morph_texels: 0,
+            error: None,
         }
     }
 
     /// One JSON object.
     pub fn to_json(&self) -> String {
         let stages: Vec<String> = self.stages.iter().map(|(k, v)| format!("\"{k}\": {v:.3}")).collect();
+        let error = self.error.as_ref().map_or(String::new(), |e| {
+            format!(
+                ", \"error\": {{\"frames_differing\": {}, \"rmse_mean\": {:.4}, \"rmse_max\": {:.4}, \"max_diff\": {}}}",
+                e.frames_differing, e.rmse_mean, e.rmse_max, e.max_diff
+            )
+        });
         format!(
-            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}, \"morph_cache_mb\": {:.1}, \"stages_ms\": {{{}}}}}",
-            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, self.morph_cache_mb, stages.join(", ")
+            "{{\"frames\": {}, \"min_ms\": {:.3}, \"median_ms\": {:.3}, \"p95_ms\": {:.3}, \"max_ms\": {:.3}, \"fps\": {:.1}, \"drawn\": {}, \"hidden\": {}, \"culled\": {}, \"morph_cache_mb\": {:.1}, \"stand_ins\": {}, \"morph_texels\": {}, \"stages_ms\": {{{}}}{error}}}",
+            self.frames, self.min_ms, self.median_ms, self.p95_ms, self.max_ms, self.fps, self.drawn, self.hidden, self.culled, self.morph_cache_mb, self.stand_ins, self.morph_texels, stages.join(", ")
         )
+    }
+
+    /// The error against the exact frames as text, if it was measured.
+    pub fn error_text(&self) -> Option<String> {
+        self.error.as_ref().map(|e| {
+            format!(
+                "against the exact frames: {} of {} differ; RMSE {:.3} steps a frame on average, {:.3} at worst; largest difference {} steps (sprites shown from a stand-in: {} over the run)",
+                e.frames_differing, self.frames, e.rmse_mean, e.rmse_max, e.max_diff, self.stand_ins
+            )
+        })
     }
 
     /// The stage medians as text: wall time of the set-up, the batches and the strip pass, then
@@ -145,32 +207,56 @@ pub fn scene_centre(scene: &Scene) -> glam::DVec2 {
     sum / scene.sprites.len() as f64
 }
 
-/// Renders `frames` frames along `path` and times each. `progress` is called after each frame.
+/// Renders `frames` frames along `path` and times each. With `compare`, each frame is also
+/// drawn, untimed, by a second renderer with the same options but morphing, every morph made
+/// (no budget), and the run's frames are measured against those (`Timing::error`; with
+/// `--no-morph`, the nearest views' error). `progress` is called after each frame.
 pub fn run(
     scene: &Scene,
     path: Path,
     frames: usize,
     options: RenderOptions,
     size: (u32, u32),
+    compare: bool,
     mut progress: impl FnMut(usize),
 ) -> Timing {
     let mut r = Renderer::new(scene);
     r.options = options;
-    let mut pm = tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
+    let new_pixmap = || tiny_skia::Pixmap::new(size.0.max(1), size.1.max(1)).expect("non-zero size");
+    let mut pm = new_pixmap();
+    let mut exact = compare.then(|| {
+        let mut e = Renderer::new(scene);
+        e.options = RenderOptions { morph: true, morph_budget: None, ..options };
+        (e, new_pixmap(), FrameError::default())
+    });
     // One warm-up frame, at the path's frame 0: builds the shading maps and touches the
     // textures. The timed frames are the path's frames 1..=frames, so that none of them has
     // the warm-up's camera (which found every morph and map it needed already made).
-    r.render_into(scene, &camera_at(scene, path, 0), &mut pm);
+    let cam0 = camera_at(scene, path, 0);
+    r.render_into(scene, &cam0, &mut pm);
+    if let Some((e, epm, _)) = exact.as_mut() {
+        e.render_into(scene, &cam0, epm);
+    }
     let (mut times, mut stages) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
+    let (mut stand_ins, mut morph_texels) = (0, 0);
     for i in 0..frames {
         let cam = camera_at(scene, path, i + 1);
         let t = Instant::now();
         r.render_into(scene, &cam, &mut pm);
         times.push(t.elapsed().as_secs_f64() * 1000.0);
         stages.push(r.stats.times);
+        stand_ins += r.stats.stand_ins;
+        morph_texels += r.stats.morph_texels;
+        if let Some((e, epm, err)) = exact.as_mut() {
+            e.render_into(scene, &cam, epm);
+            err.add(pm.data(), epm.data(), frames);
+        }
         progress(i);
     }
-    Timing::from_frames(times, &stages, &r.stats)
+    let mut timing = Timing::from_frames(times, &stages, &r.stats);
+    (timing.stand_ins, timing.morph_texels) = (stand_ins, morph_texels);
+    timing.error = exact.map(|(_, _, err)| err);
+    timing
 }
 
 #[cfg(test)]
@@ -189,7 +275,7 @@ mod tests {
     #[test]
     fn stages_are_timed_and_reported() {
         let scene = Scene::empty(64, 48);
-        let t = run(&scene, Path::Sway, 3, RenderOptions::default(), (64, 48), |_| {});
+        let t = run(&scene, Path::Sway, 3, RenderOptions::default(), (64, 48), false, |_| {});
         let names: Vec<&str> = t.stages.iter().map(|s| s.0).collect();
         assert_eq!(names, ["setup", "views", "strips", "clear", "sprites", "background", "pack", "idle"]);
         let get = |n: &str| t.stages.iter().find(|s| s.0 == n).unwrap().1;

@@ -133,7 +133,7 @@ struct OverlayKey {
 
 impl Walk {
     fn new(scene: &Scene, args: &WalkArgs, script: Option<Script>, keys: Rc<RefCell<KeyEvents>>) -> Walk {
-        let state = WalkState::new(scene, args.skips.options());
+        let state = WalkState::new(scene, args.budget.apply(args.skips.options()));
         let player = script.map(ScriptPlayer::new);
         let limit = args.frames.or(player.as_ref().map(|p| p.length().max(1)));
         Walk {

@@ -308,6 +308,28 @@ fn timedemo_prints_json() {
 }
 
 #[test]
+fn timedemo_measures_the_budgets_error_against_the_exact_frames() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/default.toml");
+    let demo = |extra: &[&str]| {
+        let mut args = vec!["timedemo", scene.to_str().unwrap(), "--frames", "4", "--size", "160x90", "--path"];
+        args.extend(["orbit", "--json", "--error"]);
+        args.extend(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    // Every morph made: the frames are the exact ones.
+    let exact = demo(&["--no-morph-budget"]);
+    assert!(exact.contains("\"stand_ins\": 0,") && exact.contains("\"frames_differing\": 0,"), "{exact}");
+    // One texel a frame: most morphs wait, and the frames differ.
+    let budgeted = demo(&["--morph-budget", "1"]);
+    assert!(!budgeted.contains("\"stand_ins\": 0,"), "{budgeted}");
+    assert!(!budgeted.contains("\"frames_differing\": 0,"), "{budgeted}");
+    let help = String::from_utf8_lossy(&run(&["walk", "--help"]).stdout).into_owned();
+    assert!(help.contains("--morph-budget") && help.contains("--no-morph-budget"), "{help}");
+}
+
+#[test]
 fn shade_writes_the_asset_resolution() {
     let dir = temp_dir("shade");
     write_sprite(&dir.join("sprite"), 24, 48, 8, true);

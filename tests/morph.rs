@@ -13,7 +13,7 @@
 use spritewalk::asset::{SpriteAsset, View};
 use spritewalk::bake::{bake_asset, raycast_model, render_truth, Object, TruthLight, BAKE_SUPERSAMPLING};
 use spritewalk::camera::Camera;
-use spritewalk::frame::Renderer;
+use spritewalk::frame::{RenderOptions, Renderer};
 use spritewalk::morph::{self, Between, MorphParams, Plan};
 use spritewalk::scene::{Falloff, Light, Scene, SpriteInstance};
 use spritewalk::shade::Mode;
@@ -544,4 +544,101 @@ fn time_morph() {
         let v = &a.views[3][level];
         println!("level {level} ({}x{}): {:.3} ms", v.width, v.height, best * 1e3);
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The morph budget (`RenderOptions::morph_budget`).
+
+/// Twelve statues (64 px views) on a grid around the origin, each turned its own way, and the
+/// camera 6 m out: a walk round them needs fresh morphs for every sprite in every frame.
+fn grove_scene() -> (Scene, f64) {
+    let (mut scene, dist) = walk_scene(asset(Object::Statue));
+    scene.sprites = (0..12)
+        .map(|i| SpriteInstance {
+            asset: 0,
+            position: glam::DVec2::new((i % 4) as f64 * 1.2 - 1.8, (i / 4) as f64 * 1.2 - 1.2),
+            yaw: i as f64 * 0.7,
+            scale: 1.0,
+        })
+        .collect();
+    (scene, dist + 2.0)
+}
+
+/// Frames of a walk of `steps` 2° steps round the grove, then `hold` frames at its last camera,
+/// by one renderer with `options`: each frame's bytes, morphed texels and stand-ins.
+fn grove_walk(options: RenderOptions, steps: usize, hold: usize) -> Vec<(Vec<u8>, usize, usize)> {
+    let (scene, dist) = grove_scene();
+    let mut r = Renderer::new(&scene);
+    r.options = options;
+    (0..steps + hold)
+        .map(|i| {
+            let cam = orbit_camera(&scene, dist, (i.min(steps - 1) as f64 * 2.0).to_radians());
+            let frame = r.render(&scene, &cam, WALK_SIZE.0, WALK_SIZE.1).data().to_vec();
+            (frame, r.stats.morph_texels, r.stats.stand_ins)
+        })
+        .collect()
+}
+
+/// The exact frame (every morph made, a fresh renderer) at step `i` of `grove_walk`.
+fn grove_exact(i: usize, morph: bool) -> Vec<u8> {
+    let (scene, dist) = grove_scene();
+    let mut r = Renderer::new(&scene);
+    r.options.morph = morph;
+    r.render(&scene, &orbit_camera(&scene, dist, (i as f64 * 2.0).to_radians()), WALK_SIZE.0, WALK_SIZE.1)
+        .data()
+        .to_vec()
+}
+
+#[test]
+fn the_morph_budget_bounds_each_frame_and_a_still_camera_converges_to_the_exact_frame() {
+    let a = asset(Object::Statue);
+    // The largest morph: a full-resolution view.
+    let one = a.views[0][0].width * a.views[0][0].height;
+    let budgeted = RenderOptions { morph_budget: Some(1), ..RenderOptions::default() };
+    let (steps, hold) = (16, 30);
+    let walk = grove_walk(budgeted, steps, hold);
+    // A budget of one texel: one morph a frame (the first costly one is always made).
+    for (i, (_, texels, _)) in walk.iter().enumerate() {
+        assert!(*texels <= one, "frame {i} morphed {texels} texels, more than one morph ({one})");
+    }
+    assert!(walk[..steps].iter().all(|w| w.2 > 0), "the walk deferred no morph in some frame");
+    // Without the budget the same walk makes many morphs a frame (so the bound above can fail).
+    let exact = grove_walk(RenderOptions::default(), steps, 0);
+    assert!(exact.iter().any(|w| w.1 > 2 * one), "the exact walk never made more than two morphs a frame");
+    assert!(exact.iter().all(|w| w.2 == 0), "no budget, yet stand-ins");
+    // Held still, the deferred morphs are made one a frame, and the frame becomes the exact one.
+    let settled = walk.iter().position(|w| w.2 == 0).expect("the stand-ins never ran out");
+    assert!(settled >= steps, "settled at frame {settled}, before the walk stopped");
+    let still = grove_exact(steps - 1, true);
+    assert!(walk[settled].0 == still, "the settled frame is not the exact one");
+    assert!(walk.last().unwrap().0 == still, "the last frame is not the exact one");
+}
+
+#[test]
+fn a_budgeted_walk_is_the_same_for_any_thread_count_and_nearer_the_exact_frames_than_the_nearest_views() {
+    let budgeted = RenderOptions { morph_budget: Some(1), ..RenderOptions::default() };
+    let steps = 16;
+    let walks: Vec<Vec<(Vec<u8>, usize, usize)>> = [1, 2, 3]
+        .iter()
+        .map(|&n| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            pool.install(|| grove_walk(budgeted, steps, 0))
+        })
+        .collect();
+    assert!(walks[0] == walks[1] && walks[1] == walks[2], "the budgeted walk differs between thread counts");
+    // Each stand-in is a view at least as near the sprite's yaw as the nearest reference view,
+    // so over the walk the frames are nearer the exact ones than the nearest views' frames.
+    let (mut budget_err, mut nearest_err) = (0.0, 0.0);
+    for (i, (frame, _, _)) in walks[0].iter().enumerate() {
+        let exact = grove_exact(i, true);
+        budget_err += frame_change(frame, &exact);
+        nearest_err += frame_change(&grove_exact(i, false), &exact);
+    }
+    println!(
+        "mean RMS difference from the exact frames: budget {:.3}, nearest views {:.3}",
+        budget_err / steps as f64,
+        nearest_err / steps as f64
+    );
+    assert!(budget_err > 0.0, "the budget changed no frame");
+    assert!(budget_err < nearest_err, "budget {budget_err} against nearest {nearest_err}");
 }

@@ -1232,8 +1232,15 @@ fn stress_timedemo_of_20000_sprites_and_64_lights() {
         .collect();
     scene.camera.position = DVec2::new(0.0, 90.0);
     let t = Instant::now();
-    let timing =
-        spritewalk::timedemo::run(&scene, spritewalk::timedemo::Path::Sway, 5, Default::default(), (320, 180), |_| {});
+    let timing = spritewalk::timedemo::run(
+        &scene,
+        spritewalk::timedemo::Path::Sway,
+        5,
+        Default::default(),
+        (320, 180),
+        false,
+        |_| {},
+    );
     let total = t.elapsed().as_secs_f64();
     eprintln!("stress 20k sprites, 64 lights, 320x180: {} ({total:.2} s with set-up)", timing.to_text());
     assert_eq!(timing.frames, 5);
