@@ -628,7 +628,10 @@ mod tests {
         let Command::Walk(w) = default_command() else { panic!("the default command is not walk") };
         assert_eq!(w.scene, PathBuf::from(DEFAULT_SCENE));
         let budget = Some(crate::budget::DEFAULT_MORPH_BUDGET);
-        assert_eq!(w.budget.apply(w.skips.options()), RenderOptions { morph_budget: budget, ..RenderOptions::default() });
+        assert_eq!(
+            w.budget.apply(w.skips.options()),
+            RenderOptions { morph_budget: budget, ..RenderOptions::default() }
+        );
     }
 
     #[test]

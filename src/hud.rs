@@ -167,6 +167,10 @@ pub fn hud_lines(info: &HudInfo) -> Vec<(String, [u8; 3])> {
     let n = modes.iter().position(|&m| m == s.mode()).map_or(0, |i| i + 1);
     let star = if info.mode_falls_back { "*" } else { "" };
     out.push((format!("{n}:{}{star} morph {}", s.mode().name(), if s.options.morph { "on" } else { "off" }), CYAN));
+    if info.stats.stand_ins > 0 {
+        // Sprites whose morph the budget deferred (`budget`), shown from a stand-in meanwhile.
+        out.push((format!("morphs waiting {}", info.stats.stand_ins), CYAN));
+    }
     out.push((format!("drawn {} hidden {} culled {}", info.stats.drawn, info.stats.hidden, info.stats.culled), WHITE));
     let c = &s.camera;
     out.push((
@@ -355,6 +359,10 @@ mod tests {
         assert!(lines.iter().all(|l| l.len() <= 30), "{all}");
         let low = HudInfo { render_scale: 0.5, ..info(&s) };
         assert!(hud_lines(&low)[0].0.contains("@50%"), "{:?}", hud_lines(&low)[0]);
+        // Morphs the budget deferred are counted, on a line of their own only then.
+        assert!(!all.contains("waiting"), "{all}");
+        let late = HudInfo { stats: FrameStats { stand_ins: 12, ..info(&s).stats }, ..info(&s) };
+        assert!(hud_lines(&late).iter().any(|l| l.0 == "morphs waiting 12"), "{:?}", hud_lines(&late));
     }
 
     #[test]

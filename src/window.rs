@@ -3,7 +3,8 @@
 //!
 //! Each turn of the loop turns the window's input (or the script's) into a [`WalkState`]
 //! change, draws a frame only when what it depends on changed (camera, lights, options, size;
-//! overlays alone are redrawn without rendering), and presents it; when nothing changed it only
+//! overlays alone are redrawn without rendering) or the last frame still showed stand-ins for
+//! morphs the budget deferred (`crate::budget`), and presents it; when nothing changed it only
 //! polls events, at the rate minifb's `set_target_fps` sleeps to, so an idle window costs
 //! next to no CPU. Scripted runs (`--script`) step a fixed dt of 1/30 s and ignore live input
 //! but Esc, so the frames they record are the same bytes each run.
@@ -232,7 +233,10 @@ impl Walk {
         let cap = (MAX_RENDER_PIXELS / (size.0 as f64 * size.1 as f64)).sqrt().min(1.0);
         let scale = if adaptive { self.scale.min(cap) } else { cap };
         let rsize = (((size.0 as f64 * scale).round() as u32).max(1), ((size.1 as f64 * scale).round() as u32).max(1));
-        let rendered = self.drawn.as_ref().is_none_or(|d| d.0 != view || d.1 != size || d.2 != rsize);
+        // A frame that showed stand-ins for morphs the budget deferred is drawn again, still
+        // view or not, until every morph is made: a view held still becomes exact.
+        let waiting = self.renderer.stats.stand_ins > 0;
+        let rendered = waiting || self.drawn.as_ref().is_none_or(|d| d.0 != view || d.1 != size || d.2 != rsize);
         if rendered {
             if (self.render.width(), self.render.height()) != rsize {
                 self.render = Pixmap::new(rsize.0, rsize.1).expect("a frame size in 1..=MAX_OUTPUT_SIDE");

@@ -642,3 +642,74 @@ fn a_budgeted_walk_is_the_same_for_any_thread_count_and_nearer_the_exact_frames_
     assert!(budget_err > 0.0, "the budget changed no frame");
     assert!(budget_err < nearest_err, "budget {budget_err} against nearest {nearest_err}");
 }
+
+/// The picture of the README's morph budget: a frame of the default scene's orbit (1280×720,
+/// cropped to its centre), exact, under the walkthrough's budget, and from the nearest views,
+/// and the budget's difference from the exact frame, times 4.
+#[test]
+#[ignore]
+fn write_budget_picture() {
+    use spritewalk::timedemo::{camera_at, Path};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/scenes/default.toml");
+    let scene = spritewalk::scene::load(&path).unwrap();
+    let (w, h, at) = (1280, 720, 30);
+    let walk = |options: RenderOptions| {
+        let mut r = Renderer::new(&scene);
+        r.options = options;
+        let mut pm = tiny_skia::Pixmap::new(w, h).unwrap();
+        for i in 0..=at {
+            r.render_into(&scene, &camera_at(&scene, Path::Orbit, i), &mut pm);
+        }
+        println!("frame {at}: {} stand-ins", r.stats.stand_ins);
+        pm
+    };
+    let budget = Some(spritewalk::budget::DEFAULT_MORPH_BUDGET);
+    let exact = walk(RenderOptions::default());
+    let budgeted = walk(RenderOptions { morph_budget: budget, ..RenderOptions::default() });
+    let nearest = walk(RenderOptions { morph: false, ..RenderOptions::default() });
+    let (cw, ch, x0, y0) = (w / 2, h / 2, w / 4, h / 3);
+    let gap = 4;
+    let mut out = tiny_skia::Pixmap::new(2 * cw + 3 * gap, 2 * ch + 3 * gap).unwrap();
+    out.fill(tiny_skia::Color::from_rgba8(40, 40, 40, 255));
+    let px = |pm: &tiny_skia::Pixmap, x: u32, y: u32| pm.pixel(x, y).unwrap();
+    let diff = |x: u32, y: u32| {
+        let (a, b) = (px(&budgeted, x, y), px(&exact, x, y));
+        let d = |p: u8, q: u8| (p.abs_diff(q) as u32 * 4).min(255) as u8;
+        tiny_skia::PremultipliedColorU8::from_rgba(
+            d(a.red(), b.red()),
+            d(a.green(), b.green()),
+            d(a.blue(), b.blue()),
+            255,
+        )
+        .unwrap()
+    };
+    type Panel<'a> = (&'a str, Box<dyn Fn(u32, u32) -> tiny_skia::PremultipliedColorU8 + 'a>);
+    let panels: [Panel; 4] = [
+        ("exact: every morph made", Box::new(|x, y| px(&exact, x, y))),
+        ("the walkthrough's budget", Box::new(|x, y| px(&budgeted, x, y))),
+        ("nearest reference views", Box::new(|x, y| px(&nearest, x, y))),
+        ("budget minus exact, x4", Box::new(diff)),
+    ];
+    let ow = out.width();
+    for (i, (label, get)) in panels.iter().enumerate() {
+        let (ox, oy) = (gap + (i as u32 % 2) * (cw + gap), gap + (i as u32 / 2) * (ch + gap));
+        let data = out.pixels_mut();
+        for y in 0..ch {
+            for x in 0..cw {
+                data[((oy + y) * ow + ox + x) as usize] = get(x0 + x, y0 + y);
+            }
+        }
+        spritewalk::hud::panel(
+            &mut out,
+            (ox + 4) as f32,
+            (oy + 4) as f32,
+            8.0 + spritewalk::hud::text_width(label, 2) as f32,
+            24.0,
+            170,
+        );
+        spritewalk::hud::draw_text(&mut out, (ox + 8) as i32, (oy + 8) as i32, label, 2, [240, 240, 240]);
+    }
+    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs").join("budget_compare.png");
+    out.save_png(&file).unwrap();
+    println!("wrote {}", file.display());
+}

@@ -278,6 +278,45 @@ fn scripted_walk_records_the_expected_frames_the_same_each_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_still_view_keeps_drawing_until_the_morphs_the_budget_deferred_are_made() {
+    if !have("Xvfb", "xvfb") {
+        return;
+    }
+    let x = Xvfb::start();
+    let dir = temp_dir("budget");
+    // Six columns ahead: a step sideways needs a fresh morph for each, and a budget of one
+    // texel makes one a frame.
+    let scene = write_scene(&dir);
+    let mut text = std::fs::read_to_string(&scene).unwrap();
+    let column = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/sprites/column");
+    for i in 0..5 {
+        // Each turned its own way, so that no two share a morph.
+        let at = format!("[{:.1}, {:.1}]", -2.5 + i as f64 * 1.3, -7.0 - i as f64 * 0.7);
+        let (asset, yaw) = (column.display().to_string().replace('\\', "/"), 37 * i + 11);
+        text += &format!("[[sprite]]\nasset = \"{asset}\"\nposition = {at}\nyaw_deg = {yaw}\n");
+    }
+    std::fs::write(&scene, text).unwrap();
+    let walk = |budget: &[&str], out: &Path| {
+        let s = script("budget_test.script");
+        let mut args = vec![scene.to_str().unwrap(), "--script", s.to_str().unwrap(), "--frames", "30"];
+        args.extend(["--record", out.to_str().unwrap(), "--size", "320x180"]);
+        args.extend(budget);
+        let o = spawn_walk(&x.display, &args).wait(Duration::from_secs(300));
+        assert!(o.status.success(), "spritewalk failed: {}", String::from_utf8_lossy(&o.stderr));
+        (0..30).map(|i| std::fs::read(out.join(format!("frame_{i:05}.png"))).unwrap()).collect::<Vec<_>>()
+    };
+    let (budgeted, exact) =
+        (walk(&["--morph-budget", "1"], &dir.join("a")), walk(&["--no-morph-budget"], &dir.join("b")));
+    // The step ends at frame 7; the exact walk's view is still from then on.
+    assert!(exact[8..].iter().all(|f| *f == exact[8]), "the exact walk changed while still");
+    // The budgeted one goes on drawing while its deferred morphs are made, then settles on the
+    // exact frame.
+    assert!(budgeted[8] != exact[8], "no morph was deferred at the end of the step");
+    assert!(budgeted[29] == exact[29], "the still view never became the exact one");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn xdotool(display: &str, args: &[&str]) -> String {
     let out = Command::new("xdotool").args(args).env("DISPLAY", display).output().expect("run xdotool");
     String::from_utf8_lossy(&out.stdout).into_owned()
