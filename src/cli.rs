@@ -90,7 +90,8 @@ pub struct WalkArgs {
 pub struct BudgetArgs {
     /// The most texels of fresh morphs a frame makes; the others wait for later frames, their
     /// sprites shown meanwhile from the nearest kept morph or reference view, so that a walk
-    /// that turns does not stall on its morphs (about 80 ns of one core a texel).
+    /// that turns does not stall on its morphs (about 80 ns of one core a texel). Ignored with
+    /// --no-morph-cache, which would forget the morphs made.
     #[arg(long, value_name = "TEXELS", default_value_t = crate::budget::DEFAULT_MORPH_BUDGET)]
     pub morph_budget: usize,
     /// Make every morph a frame needs in that frame (every frame exact, as `render` draws it;

@@ -61,8 +61,9 @@ pub struct RenderOptions {
     /// The most texels of fresh morphs a frame makes (`budget`): the others are deferred to
     /// later frames, and their sprites shown meanwhile from the nearest kept morph or
     /// reference view. `None` (the default, and always for a single frame): every morph the
-    /// frame needs. Changes the frames while morphs are deferred, so that a frame depends on
-    /// the frames before it.
+    /// frame needs; so too without `morph_cache`, which would forget the morphs the budget
+    /// made. Changes the frames while morphs are deferred, so that a frame depends on the
+    /// frames before it.
     pub morph_budget: Option<usize>,
     /// Keep each sprite's support maps between frames and re-evaluate a light's map only when
     /// that light or the support changed (else every map is rebuilt every frame). Changes no
@@ -703,7 +704,11 @@ impl Renderer {
         keys: &[Option<MorphKey>],
         missing: Vec<MorphKey>,
     ) -> Vec<MorphKey> {
-        let Some(limit) = self.options.morph_budget else { return missing };
+        // Without the cache a morph made under the budget would be forgotten at the frame's end,
+        // and a still view would never become exact: no budget then.
+        let Some(limit) = self.options.morph_budget.filter(|_| self.options.morph_cache) else {
+            return missing;
+        };
         if missing.is_empty() {
             return missing;
         }

@@ -606,6 +606,10 @@ fn the_morph_budget_bounds_each_frame_and_a_still_camera_converges_to_the_exact_
     let exact = grove_walk(RenderOptions::default(), steps, 0);
     assert!(exact.iter().any(|w| w.1 > 2 * one), "the exact walk never made more than two morphs a frame");
     assert!(exact.iter().all(|w| w.2 == 0), "no budget, yet stand-ins");
+    // Without the morph cache the budget is off: what it made would be forgotten, and a still
+    // camera would never see its morphs.
+    let uncached = grove_walk(RenderOptions { morph_cache: false, ..budgeted }, 4, 0);
+    assert!(uncached.iter().all(|w| w.2 == 0), "a budget without the morph cache");
     // Held still, the deferred morphs are made one a frame, and the frame becomes the exact one.
     let settled = walk.iter().position(|w| w.2 == 0).expect("the stand-ins never ran out");
     assert!(settled >= steps, "settled at frame {settled}, before the walk stopped");
