@@ -77,11 +77,11 @@ done
 for s in default forest bench-1000; do
   add "$s-orbit" - "assets/scenes/$s.toml" --path orbit
 done
-# The walkthrough's morph budget (the timedemo's default too), on both paths. Every other row
-# runs with --no-morph-budget: every morph a frame needs made in that frame.
+# The walkthrough's morph budget, on both paths (the other rows make every morph a frame needs
+# in that frame: the timedemo's default).
 for s in default forest bench-1000; do
-  add "$s-budget" - "assets/scenes/$s.toml" --morph-budget-default
-  add "$s-orbit-budget" - "assets/scenes/$s.toml" --path orbit --morph-budget-default
+  add "$s-budget" - "assets/scenes/$s.toml" --morph-budget 262144
+  add "$s-orbit-budget" - "assets/scenes/$s.toml" --path orbit --morph-budget 262144
 done
 
 # Every run's "median p95 drawn hidden culled views", by key, one line per pass.
@@ -91,12 +91,6 @@ for pass in $(seq "$repeats"); do
   mapfile -t order < <(printf '%s\n' "${configs[@]}" | shuf --random-source=<(yes "$pass"))
   for c in "${order[@]}"; do
     read -r key threads args <<< "$c"
-    # --morph-budget-default (the key ends in -budget) is the timedemo's own default budget.
-    if [[ $args == *--morph-budget-default* ]]; then
-      args=${args/--morph-budget-default/}
-    else
-      args="$args --no-morph-budget"
-    fi
     # shellcheck disable=SC2086
     if [ "$threads" = - ]; then
       out=$("$bin" timedemo $args --frames "$frames" --json 2>/dev/null)
@@ -137,7 +131,7 @@ for s in default forest bench-1000; do
 done
 
 echo
-echo "| the walkthrough's morph budget (the timedemo's default) | sway: ms (median / p95) | every morph made (--no-morph-budget) | orbit: ms (median / p95) | every morph made |"
+echo "| the walkthrough's morph budget (--morph-budget 262144) | sway: ms (median / p95) | every morph made (--no-morph-budget) | orbit: ms (median / p95) | every morph made |"
 echo "|---|---|---|---|---|"
 for s in default forest bench-1000; do
   echo "| $s | $(med "$s-budget" 1) / $(med "$s-budget" 2) | $(med "$s-morph" 1) / $(med "$s-morph" 2) | $(med "$s-orbit-budget" 1) / $(med "$s-orbit-budget" 2) | $(med "$s-orbit" 1) / $(med "$s-orbit" 2) |"

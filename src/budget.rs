@@ -8,15 +8,16 @@
 //! (same asset, mode, level and steps), or the nearest reference view, whichever is nearer.
 //! The next frames make the deferred morphs. Everything is counted in texels and yaw steps,
 //! never in time, so the frames are the same for any thread count and on every run; but they
-//! depend on the frames before (what is kept), so `render` (one frame) never budgets.
+//! depend on the frames before (what is kept), so `render` (one frame) never budgets, and the
+//! timedemo only when asked (`--morph-budget`).
 
 use crate::frame::MorphKey;
 use crate::shade::Mode;
 use std::collections::HashMap;
 
-/// The walkthrough's and the timedemo's budget (`--morph-budget`): 2¹⁸ texels, about two
-/// full-resolution morphs of a 256 × 469 view, some 20 ms of one core, so that two threads
-/// spend about 10 ms a frame on morphs at most.
+/// The walkthrough's budget (`walk --morph-budget`; the timedemo has none unless asked): 2¹⁸
+/// texels, about two full-resolution morphs of a 256 × 469 view, some 20 ms of one core, so
+/// that two threads spend about 10 ms a frame on morphs at most.
 pub const DEFAULT_MORPH_BUDGET: usize = 1 << 18;
 
 /// The yaw steps of the kept morphs, by what else their key fixes (asset, mode, steps,

@@ -85,25 +85,28 @@ pub struct WalkArgs {
     pub budget: BudgetArgs,
 }
 
-/// The morph budget of a walk (the window's and the timedemo's; a single frame has none).
+/// The morph budget of a walk: the window's (by default `budget::DEFAULT_MORPH_BUDGET`)
+/// and the timedemo's (by default none, so that it times the exact frames that `render` draws).
 #[derive(Args, Debug, Clone)]
 pub struct BudgetArgs {
     /// The most texels of fresh morphs a frame makes; the others wait for later frames, their
     /// sprites shown meanwhile from the nearest kept morph or reference view, so that a walk
     /// that turns does not stall on its morphs (about 80 ns of one core a texel). Ignored with
-    /// --no-morph-cache, which would forget the morphs made.
-    #[arg(long, value_name = "TEXELS", default_value_t = crate::budget::DEFAULT_MORPH_BUDGET)]
-    pub morph_budget: usize,
+    /// --no-morph-cache, which would forget the morphs made. Default: 262144 for walk, none
+    /// (every morph made) for timedemo.
+    #[arg(long, value_name = "TEXELS", conflicts_with = "no_morph_budget")]
+    pub morph_budget: Option<usize>,
     /// Make every morph a frame needs in that frame (every frame exact, as `render` draws it;
-    /// a walk that turns then has frames many times the median).
+    /// a walk that turns then has frames many times the median). The timedemo's default.
     #[arg(long)]
     pub no_morph_budget: bool,
 }
 
 impl BudgetArgs {
-    /// `options` with this budget.
-    pub fn apply(&self, options: RenderOptions) -> RenderOptions {
-        RenderOptions { morph_budget: (!self.no_morph_budget).then_some(self.morph_budget), ..options }
+    /// `options` with this budget, or with `default` where neither flag was given.
+    pub fn apply(&self, options: RenderOptions, default: Option<usize>) -> RenderOptions {
+        let budget = if self.no_morph_budget { None } else { self.morph_budget.or(default) };
+        RenderOptions { morph_budget: budget, ..options }
     }
 }
 
@@ -526,7 +529,8 @@ fn timedemo(a: TimedemoArgs) -> Result<()> {
     };
     let size = a.size.unwrap_or((scene.width, scene.height));
     let n = a.frames;
-    let t = crate::timedemo::run(&scene, path, n, a.budget.apply(a.skips.options()), size, a.error, |i| {
+    let options = a.budget.apply(a.skips.options(), None);
+    let t = crate::timedemo::run(&scene, path, n, options, size, a.error, |i| {
         if (i + 1) % 30 == 0 || i + 1 == n {
             eprint!("\rframe {}/{n}", i + 1);
         }
@@ -630,9 +634,24 @@ mod tests {
         assert_eq!(w.scene, PathBuf::from(DEFAULT_SCENE));
         let budget = Some(crate::budget::DEFAULT_MORPH_BUDGET);
         assert_eq!(
-            w.budget.apply(w.skips.options()),
+            w.budget.apply(w.skips.options(), budget),
             RenderOptions { morph_budget: budget, ..RenderOptions::default() }
         );
+    }
+
+    #[test]
+    fn the_budget_flags_by_hand() {
+        let budget = |args: &[&str], default| {
+            let cli = Cli::try_parse_from(["spritewalk", "timedemo", "s.toml"].iter().chain(args)).unwrap();
+            let Some(Command::Timedemo(t)) = cli.command else { panic!("not the timedemo") };
+            t.budget.apply(RenderOptions::default(), default).morph_budget
+        };
+        assert_eq!(budget(&[], None), None);
+        assert_eq!(budget(&[], Some(7)), Some(7));
+        assert_eq!(budget(&["--morph-budget", "5"], None), Some(5));
+        assert_eq!(budget(&["--no-morph-budget"], Some(7)), None);
+        let both = ["spritewalk", "timedemo", "s.toml", "--morph-budget", "5", "--no-morph-budget"];
+        assert!(Cli::try_parse_from(both).is_err(), "both budget flags accepted");
     }
 
     #[test]

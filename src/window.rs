@@ -134,7 +134,8 @@ struct OverlayKey {
 
 impl Walk {
     fn new(scene: &Scene, args: &WalkArgs, script: Option<Script>, keys: Rc<RefCell<KeyEvents>>) -> Walk {
-        let state = WalkState::new(scene, args.budget.apply(args.skips.options()));
+        let budget = Some(crate::budget::DEFAULT_MORPH_BUDGET);
+        let state = WalkState::new(scene, args.budget.apply(args.skips.options(), budget));
         let player = script.map(ScriptPlayer::new);
         let limit = args.frames.or(player.as_ref().map(|p| p.length().max(1)));
         Walk {
