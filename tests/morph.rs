@@ -717,3 +717,52 @@ fn write_budget_picture() {
     out.save_png(&file).unwrap();
     println!("wrote {}", file.display());
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 24, ..Default::default() })]
+
+    /// Random walks round the grove (each step a random turn of the camera about the grove,
+    /// and a random distance), random budgets and modes: every frame makes at most one morph
+    /// past its budget; held still, the stand-ins only fall, all are gone within a frame a
+    /// sprite, and the frame is then the exact one.
+    #[test]
+    fn under_any_budget_a_still_camera_settles_on_the_exact_frame(
+        turns in proptest::collection::vec(-6.0f64..6.0, 1..8),
+        far in 0.0f64..4.0,
+        budget in 1usize..20_000,
+        hull in proptest::bool::ANY,
+    ) {
+        let (scene, dist) = grove_scene();
+        let mode = if hull { Mode::Hull } else { Mode::Cylinder };
+        let one = scene.assets[0].views[0][0].width * scene.assets[0].views[0][0].height;
+        let mut r = Renderer::new(&scene);
+        r.options = RenderOptions { mode: Some(mode), morph_budget: Some(budget), ..RenderOptions::default() };
+        let mut theta = 0.0f64;
+        let frame = |r: &mut Renderer, theta: f64| {
+            let cam = orbit_camera(&scene, dist + far, theta.to_radians());
+            let f = r.render(&scene, &cam, WALK_SIZE.0, WALK_SIZE.1).data().to_vec();
+            proptest::prop_assert!(r.stats.morph_texels <= budget.max(one), "{} texels", r.stats.morph_texels);
+            Ok((f, r.stats.stand_ins))
+        };
+        for t in &turns {
+            theta += t;
+            frame(&mut r, theta)?;
+        }
+        let mut last = usize::MAX;
+        let mut settled = None;
+        for _ in 0..=scene.sprites.len() {
+            let (f, waiting) = frame(&mut r, theta)?;
+            proptest::prop_assert!(waiting <= last, "the stand-ins rose from {last} to {waiting} while still");
+            last = waiting;
+            if waiting == 0 {
+                settled = Some(f);
+                break;
+            }
+        }
+        let settled = settled.ok_or_else(|| proptest::test_runner::TestCaseError::fail("never settled"))?;
+        let mut exact = Renderer::new(&scene);
+        exact.options.mode = Some(mode);
+        let cam = orbit_camera(&scene, dist + far, theta.to_radians());
+        proptest::prop_assert!(settled == exact.render(&scene, &cam, WALK_SIZE.0, WALK_SIZE.1).data(), "settled, but not on the exact frame");
+    }
+}
