@@ -236,7 +236,8 @@ pub struct TimedemoArgs {
     pub size: Option<(u32, u32)>,
     /// Also draw each frame, untimed, morphing with every morph made (no budget), and report
     /// how far the run's frames are from those: frames differing, RMSE and largest difference
-    /// in 8-bit steps (with --no-morph: the nearest views' error).
+    /// in 8-bit steps (with --no-morph: the nearest views' error). The times are then longer
+    /// (the second renderer's frames evict the caches): time without it.
     #[arg(long)]
     pub error: bool,
     #[command(flatten)]
