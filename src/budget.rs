@@ -1,8 +1,8 @@
 //! The morph budget: which of a frame's fresh morphs it makes, and what stands in for the rest.
 //!
 //! A walk that turns needs fresh morphs for nearly every near sprite in every frame, at about
-//! 80 ns of one core a texel, so that one frame in twenty took 60–140 ms where the median
-//! took 10. With a budget of texels a frame (`RenderOptions::morph_budget`), a frame makes
+//! 60 ns of one core a texel, so that one frame in twenty took 75–130 ms where the median
+//! took 9–25 (the timedemo's sway and orbit of bench-1000 and forest). With a budget of texels a frame (`RenderOptions::morph_budget`), a frame makes
 //! the fresh morphs whose stand-ins would be furthest off first, until the budget is spent,
 //! and shows each other sprite from a stand-in: the kept morph of the nearest quantised yaw
 //! (same asset, mode, level and steps), or the nearest reference view, whichever is nearer.
@@ -16,8 +16,8 @@ use crate::shade::Mode;
 use std::collections::HashMap;
 
 /// The walkthrough's budget (`walk --morph-budget`; the timedemo has none unless asked): 2¹⁸
-/// texels, about two full-resolution morphs of a 256 × 469 view, some 20 ms of one core, so
-/// that two threads spend about 10 ms a frame on morphs at most.
+/// texels, about two full-resolution morphs of a 256 × 469 view, some 15 ms of one core, so
+/// that two threads spend about 8 ms a frame on morphs at most.
 pub const DEFAULT_MORPH_BUDGET: usize = 1 << 18;
 
 /// The yaw steps of the kept morphs, by what else their key fixes (asset, mode, steps,

@@ -91,7 +91,7 @@ pub struct WalkArgs {
 pub struct BudgetArgs {
     /// The most texels of fresh morphs a frame makes; the others wait for later frames, their
     /// sprites shown meanwhile from the nearest kept morph or reference view, so that a walk
-    /// that turns does not stall on its morphs (about 80 ns of one core a texel). Ignored with
+    /// that turns does not stall on its morphs (about 60 ns of one core a texel). Ignored with
     /// --no-morph-cache, which would forget the morphs made. Default: 262144 for walk, none
     /// (every morph made) for timedemo.
     #[arg(long, value_name = "TEXELS", conflicts_with = "no_morph_budget")]
