@@ -1,8 +1,8 @@
 //! The morph budget: which of a frame's fresh morphs it makes, and what stands in for the rest.
 //!
 //! A walk that turns needs fresh morphs for nearly every near sprite in every frame, at about
-//! 60 ns of one core a texel, so that one frame in twenty took 75–130 ms where the median
-//! took 9–25 (the timedemo's sway and orbit of bench-1000 and forest). With a budget of texels a frame (`RenderOptions::morph_budget`), a frame makes
+//! 60 ns of one core a texel: without a budget, one frame in twenty of bench-1000's walks
+//! took 75–115 ms where the median took 9–13, and forest's orbit 83 ms a frame. With a budget of texels a frame (`RenderOptions::morph_budget`), a frame makes
 //! the fresh morphs whose stand-ins would be furthest off first, until the budget is spent,
 //! and shows each other sprite from a stand-in: the kept morph of the nearest quantised yaw
 //! (same asset, mode, level and steps), or the nearest reference view, whichever is nearer.
