@@ -213,19 +213,12 @@ fn diff_box(a: &image::RgbImage, b: &image::RgbImage) -> Option<(u32, u32, u32, 
     bx
 }
 
-fn run_script(display: &str, scene: &Path, out: &Path) -> Output {
-    let s = script("window_test.script");
-    let args = [
-        scene.to_str().unwrap(),
-        "--script",
-        s.to_str().unwrap(),
-        "--frames",
-        "20",
-        "--record",
-        out.to_str().unwrap(),
-        "--size",
-        "320x180",
-    ];
+/// Plays script `name` for `frames` frames at 320×180, recording into `out`, with `extra` flags.
+fn run_script(display: &str, scene: &Path, out: &Path, name: &str, frames: &str, extra: &[&str]) -> Output {
+    let s = script(name);
+    let mut args = vec![scene.to_str().unwrap(), "--script", s.to_str().unwrap(), "--frames", frames];
+    args.extend(["--record", out.to_str().unwrap(), "--size", "320x180"]);
+    args.extend(extra);
     let out = spawn_walk(display, &args).wait(Duration::from_secs(300));
     assert!(out.status.success(), "spritewalk failed: {}", String::from_utf8_lossy(&out.stderr));
     out
@@ -240,7 +233,7 @@ fn scripted_walk_records_the_expected_frames_the_same_each_run() {
     let dir = temp_dir("script");
     let scene = write_scene(&dir);
     let (rec_a, rec_b) = (dir.join("a"), dir.join("b"));
-    run_script(&x.display, &scene, &rec_a);
+    run_script(&x.display, &scene, &rec_a, "window_test.script", "20", &[]);
 
     let mut names: Vec<String> =
         std::fs::read_dir(&rec_a).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
@@ -271,7 +264,7 @@ fn scripted_walk_records_the_expected_frames_the_same_each_run() {
         assert!(bytes(&rec_a, n) == bytes(&rec_a, &names[16]), "{n} changed although nothing moved");
     }
     // A second run records the same bytes.
-    run_script(&x.display, &scene, &rec_b);
+    run_script(&x.display, &scene, &rec_b, "window_test.script", "20", &[]);
     for n in &names {
         assert!(bytes(&rec_a, n) == bytes(&rec_b, n), "{n} differs between two runs of the script");
     }
@@ -298,12 +291,7 @@ fn a_still_view_keeps_drawing_until_the_morphs_the_budget_deferred_are_made() {
     }
     std::fs::write(&scene, text).unwrap();
     let walk = |budget: &[&str], out: &Path| {
-        let s = script("budget_test.script");
-        let mut args = vec![scene.to_str().unwrap(), "--script", s.to_str().unwrap(), "--frames", "30"];
-        args.extend(["--record", out.to_str().unwrap(), "--size", "320x180"]);
-        args.extend(budget);
-        let o = spawn_walk(&x.display, &args).wait(Duration::from_secs(300));
-        assert!(o.status.success(), "spritewalk failed: {}", String::from_utf8_lossy(&o.stderr));
+        run_script(&x.display, &scene, out, "budget_test.script", "30", budget);
         (0..30).map(|i| std::fs::read(out.join(format!("frame_{i:05}.png"))).unwrap()).collect::<Vec<_>>()
     };
     let (budgeted, exact) =
